@@ -1,0 +1,86 @@
+"""Mixer: effectiveness of the quad-X rotors from the geometry, and a prioritised allocation.
+
+Rotors in PX4's quad-X order, body FRD positions at distance `arm` on the diagonals:
+0 front-right CCW, 1 rear-left CCW, 2 front-left CW, 3 rear-right CW. A rotor's thrust F acts
+along -z; its torque is r x F = (-y F, x F, 0) plus the drag reaction dir km F about z, where a
+CCW rotor (dir = +1) yaws the body nose-right (+yaw in FRD).
+
+Effectiveness B maps rotor thrusts to [T, tau_x, tau_y, tau_z]; it is square and invertible, so
+the unconstrained allocation is F = B^-1 w. Under saturation the allocation keeps, in order:
+collective thrust (clamped to what the rotors can give), then roll/pitch (scaled down together
+until they fit), then yaw (scaled down until it fits). It reports which stages were scaled.
+Commands are thrust over maximum thrust (the plant's linear rotor model), 0..1.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+# (x sign, y sign, spin) per rotor, PX4 quad-X order; spin +1 = CCW seen from above.
+QUAD_X_LAYOUT = ((1, 1, 1), (-1, -1, 1), (1, -1, -1), (-1, 1, -1))
+
+
+class Allocation(NamedTuple):
+    rotor_cmd: tuple[float, float, float, float]
+    thrust_saturated: bool
+    roll_pitch_scale: float  # 1.0 = all of the roll/pitch demand delivered
+    yaw_scale: float
+
+    @property
+    def saturated(self) -> bool:
+        return self.thrust_saturated or self.roll_pitch_scale < 1.0 or self.yaw_scale < 1.0
+
+
+def effectiveness_quad_x(arm_m: float, km_m: float) -> np.ndarray:
+    """B (4x4): rows thrust (up, N), tau_x, tau_y, tau_z (N m, FRD); columns rotors 0..3."""
+    a = arm_m / math.sqrt(2.0)
+    B = np.empty((4, 4))
+    for i, (sx, sy, spin) in enumerate(QUAD_X_LAYOUT):
+        x, y = sx * a, sy * a
+        B[:, i] = (1.0, -y, x, spin * km_m)
+    return B
+
+
+def _fit(base: list[float], delta: list[float], f_max: float) -> float:
+    """Largest s in [0, 1] with 0 <= base + s delta <= f_max for every rotor."""
+    s = 1.0
+    for b, d in zip(base, delta):
+        if d > 0.0:
+            room = (f_max - b) / d
+        elif d < 0.0:
+            room = b / -d
+        else:
+            continue
+        if room < s:
+            s = room
+    return s if s > 0.0 else 0.0
+
+
+class Mixer:
+    __slots__ = ("f_max", "_cols")
+
+    def __init__(self, arm_m: float, km_m: float, thrust_max_n: float):
+        self.f_max = thrust_max_n
+        Binv = np.linalg.inv(effectiveness_quad_x(arm_m, km_m))
+        self._cols = tuple(tuple(Binv[:, j].tolist()) for j in range(4))
+
+    def allocate(self, thrust_n: float, tau_x: float, tau_y: float, tau_z: float) -> Allocation:
+        f_max = self.f_max
+        cT, cx, cy, cz = self._cols
+        t_max = 4.0 * f_max
+        thrust_sat = not (0.0 <= thrust_n <= t_max)
+        thrust = 0.0 if not (thrust_n > 0.0) else (t_max if thrust_n > t_max else thrust_n)
+        if not (math.isfinite(tau_x) and math.isfinite(tau_y) and math.isfinite(tau_z)):
+            tau_x = tau_y = tau_z = 0.0
+        base = [thrust * c for c in cT]
+        rp = [tau_x * a + tau_y * b for a, b in zip(cx, cy)]
+        s_rp = _fit(base, rp, f_max)
+        base = [b + s_rp * d for b, d in zip(base, rp)]
+        yaw = [tau_z * c for c in cz]
+        s_yaw = _fit(base, yaw, f_max)
+        inv = 1.0 / f_max
+        u = [min(max((b + s_yaw * d) * inv, 0.0), 1.0) for b, d in zip(base, yaw)]
+        return Allocation((u[0], u[1], u[2], u[3]), thrust_sat, s_rp, s_yaw)

@@ -1,0 +1,109 @@
+"""Position loop: eqs. (17) and (18) in the series form printed, with the conventions they need.
+
+    u_xy = Kp [e_xy + Ki int(e_xy) - Kd v_xy - Kdd a_xy]          (17)
+    u_z  = Kp [e_z  + Ki int(e_z)  - Kd v_z  - Kdd a_z ]          (18)
+
+Decisions (each pinned by a test):
+- The paper's axes: x forward, y left, z up, in the yaw-rotated (heading) frame. x error drives
+  the pitch demand, y error the roll demand; the printed Kp = [10, -10] is stabilising because a
+  positive roll (about x forward, z up) tilts the thrust towards -y. The gains are kept in the
+  paper's sign convention (POS_X_P = 10, POS_Y_P = -10) and converted to NED here, once.
+- The output is read as an acceleration: the demanded angle is atan(u / g) in the paper's axes
+  (roll_ned = roll_paper, pitch_ned = -pitch_paper), limited to POS_TILT_MAX.
+- Thrust has gravity feed-forward, which eq. (18) omits: T = m (g + u_z) / (cos(roll) cos(pitch)).
+- The z Kdd term would be an algebraic loop (thrust -> acceleration -> thrust); it is solved
+  implicitly, taking the achieved vertical acceleration as the demanded one:
+  u_z = Kp [e_z + Ki int(e_z) - Kd v_z] / (1 + Kp Kdd).
+- In x-y the attitude dynamics break that loop, so Kdd acts on the measured acceleration.
+- Optional, off in the `paper` preset: velocity feed-forward of the CLIK reference rate
+  (v -> v - ff v_ref), integration only within POS_I_WIN_M of the reference, integrator clamps.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+
+@dataclass(frozen=True)
+class PositionGains:
+    kp_x: float = 10.0
+    kp_y: float = -10.0
+    ki_xy: float = 0.1
+    kd_xy: float = 7.0
+    kdd_xy: float = 1.0
+    kp_z: float = 10.0
+    ki_z: float = 0.1
+    kd_z: float = 5.0
+    kdd_z: float = 1.0
+    vel_ff: float = 0.0
+    i_window_m: float = 0.0  # 0 = integrate always
+    i_limit: float = 5.0
+    tilt_max_rad: float = math.radians(35.0)
+    mass_kg: float = 2.11
+    gravity_m_s2: float = 9.80665
+    thrust_max_n: float = 41.4
+
+
+class AttitudeDemand(NamedTuple):
+    roll_rad: float  # NED/FRD
+    pitch_rad: float
+    thrust_n: float  # collective, along -z body
+
+
+def _integrate(i: float, e: float, dt: float, window: float, lim: float) -> float:
+    if window > 0.0 and abs(e) > window:
+        return i
+    i += e * dt
+    return lim if i > lim else (-lim if i < -lim else i)
+
+
+class PositionPid:
+    """Integrator state for the three axes (forward, left, up: the paper's heading axes)."""
+
+    __slots__ = ("g", "i_fwd", "i_left", "i_up")
+
+    def __init__(self, gains: PositionGains):
+        self.g = gains
+        self.reset()
+
+    def reset(self) -> None:
+        self.i_fwd = self.i_left = self.i_up = 0.0
+
+    def update(self, pos_ned_m, vel_ned_m_s, acc_ned_m_s2, yaw_rad: float, roll_rad: float, pitch_rad: float,
+               pos_ref_ned_m, vel_ref_ned_m_s, dt_s: float) -> AttitudeDemand:
+        g = self.g
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        en = pos_ref_ned_m[0] - pos_ned_m[0]
+        ee = pos_ref_ned_m[1] - pos_ned_m[1]
+        ff = g.vel_ff
+        vn = vel_ned_m_s[0] - ff * vel_ref_ned_m_s[0]
+        ve = vel_ned_m_s[1] - ff * vel_ref_ned_m_s[1]
+        # heading frame: forward = c n + s e, left = -(right) = s n - c e, up = -down
+        e_f, e_l = c * en + s * ee, s * en - c * ee
+        v_f, v_l = c * vn + s * ve, s * vn - c * ve
+        a_f = c * acc_ned_m_s2[0] + s * acc_ned_m_s2[1]
+        a_l = s * acc_ned_m_s2[0] - c * acc_ned_m_s2[1]
+        e_u = -(pos_ref_ned_m[2] - pos_ned_m[2])
+        v_u = -(vel_ned_m_s[2] - ff * vel_ref_ned_m_s[2])
+
+        self.i_fwd = _integrate(self.i_fwd, e_f, dt_s, g.i_window_m, g.i_limit)
+        self.i_left = _integrate(self.i_left, e_l, dt_s, g.i_window_m, g.i_limit)
+        self.i_up = _integrate(self.i_up, e_u, dt_s, g.i_window_m, g.i_limit)
+
+        u_x = g.kp_x * (e_f + g.ki_xy * self.i_fwd - g.kd_xy * v_f - g.kdd_xy * a_f)
+        u_y = g.kp_y * (e_l + g.ki_xy * self.i_left - g.kd_xy * v_l - g.kdd_xy * a_l)
+        u_z = g.kp_z * (e_u + g.ki_z * self.i_up - g.kd_z * v_u) / (1.0 + g.kp_z * g.kdd_z)
+
+        tilt = g.tilt_max_rad
+        pitch_paper = math.atan(u_x / g.gravity_m_s2)
+        roll_paper = math.atan(u_y / g.gravity_m_s2)
+        roll_sp = max(-tilt, min(tilt, roll_paper))
+        pitch_sp = max(-tilt, min(tilt, -pitch_paper))
+        cos_tilt = max(math.cos(roll_rad) * math.cos(pitch_rad), 0.5)
+        thrust = g.mass_kg * (g.gravity_m_s2 + u_z) / cos_tilt
+        thrust = 0.0 if not (thrust > 0.0) else min(thrust, g.thrust_max_n)
+        if not (math.isfinite(roll_sp) and math.isfinite(pitch_sp)):
+            roll_sp = pitch_sp = 0.0
+        return AttitudeDemand(roll_sp, pitch_sp, thrust)

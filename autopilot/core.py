@@ -1,0 +1,261 @@
+"""The flight core: module shells wiring the pure laws through the bus, run by the scheduler.
+
+Transport-free: the sim link (MAVLink HIL) and the in-process runner both feed it the same calls:
+
+    core.on_imu(...)/on_mag/on_baro/on_gps/on_mocap/on_joints/on_truth   sensor samples
+    out = core.step(time_us)                                             once per primary IMU sample
+
+`step` runs the loops that are due, in this order: estimator -> CLIK -> position -> attitude
+(+ mixer) -> joints, and returns the actuator outputs to hold until the next sample.
+"""
+
+from __future__ import annotations
+
+import math
+
+from autopilot.control.attitude import YawPid, roll_pitch_pd, wrap_pi
+from autopilot.control.clik import Clik, ee_state
+from autopilot.control.joint import joint_pd
+from autopilot.control.mixer import Mixer
+from autopilot.control.position import PositionGains, PositionPid
+from autopilot.control.trajectory import distance, min_jerk, min_jerk_duration_s
+from autopilot.estimation.estimator import G_M_S2, Estimator, TruthSource
+from autopilot.kinematics import (
+    ArmGeometry,
+    arm_gravity_moment_b,
+    euler_rates_from_body_rates,
+    gravity_frd,
+    joint_gravity_torque,
+)
+from autopilot.params import ParamStore
+from autopilot.scheduler import Loop, Scheduler, period_us
+from autopilot.topics import (
+    ActuatorOutputs,
+    AttitudeSetpoint,
+    Bus,
+    EeTarget,
+    JointState,
+    Reference,
+)
+
+STATE_SOURCES = ("estimated", "truth")
+
+
+class ClikShell:
+    """EE target -> (optionally shaped) desired path -> CLIK -> references."""
+
+    def __init__(self, bus: Bus, params: ParamStore, geom: ArmGeometry):
+        self.bus = bus
+        self.geom = geom
+        self.clik = Clik(geom, params["CLIK_K_POS"], params["CLIK_K_ATT"], params["CLIK_PINV_TOL"],
+                         params["AM_Q_MIN_RAD"], params["AM_Q_MAX_RAD"])
+        self.speed_max = params["CLIK_SPEED_MAX"]
+        self.started = False
+        self._target: EeTarget | None = None
+        self._path_from: list[float] = []
+        self._path_to: list[float] = []
+        self._path_t0_us = 0
+        self._path_T_s = 0.0
+        self._desired: list[float] = []
+
+    def _start_path(self, now_us: int, target: EeTarget) -> None:
+        to = [*target.pos_ned_m, target.yaw_rad, target.pitch_rad]
+        start = self._desired or to
+        # Yaw goes the short way round.
+        to[3] = start[3] + wrap_pi(to[3] - start[3])
+        self._path_from, self._path_to = list(start), to
+        self._path_t0_us = now_us
+        self._path_T_s = min_jerk_duration_s(distance(start[:3], to[:3]), self.speed_max)
+        self._target = target
+
+    def run(self, now_us: int, dt_s: float) -> None:
+        bus = self.bus
+        st, js = bus.state, bus.joints
+        if st is None or js is None:
+            return
+        if not self.started:
+            self.clik.reset((*st.pos_ned_m, st.yaw_rad, *js.q_rad))
+            p, ypr = ee_state(self.clik.gamma_r, st.pitch_rad, st.roll_rad, self.geom)
+            self._desired = [*p.tolist(), ypr[0], ypr[1]]
+            self.started = True
+            if bus.ee_target is None:
+                bus.ee_target = EeTarget(tuple(p.tolist()), ypr[0], ypr[1])
+        if bus.ee_target is not self._target:
+            self._start_path(now_us, bus.ee_target)
+        x, v = min_jerk(self._path_from, self._path_to, (now_us - self._path_t0_us) * 1e-6, self._path_T_s)
+        self._desired = x
+        _, pitch_rate, roll_rate = euler_rates_from_body_rates(st.pitch_rad, st.roll_rad, st.omega_frd_rad_s)
+        out = self.clik.update(x[:3], (x[3], x[4], 0.0), (v[0], v[1], v[2], v[3], v[4], 0.0),
+                               (st.pitch_rad, st.roll_rad), (pitch_rate, roll_rate), dt_s)
+        g, gd = out.gamma_r, out.gamma_dot_r
+        bus.reference = Reference(now_us, (g[0], g[1], g[2]), (gd[0], gd[1], gd[2]), g[3], (g[4], g[5]),
+                                  out.ee_ref_pos_ned_m, out.error)
+
+    @property
+    def desired(self) -> list[float]:
+        """Current point of the desired EE path: NED position, yaw, pitch."""
+        return self._desired
+
+
+class PositionShell:
+    def __init__(self, bus: Bus, params: ParamStore):
+        self.bus = bus
+        self.pid = PositionPid(PositionGains(
+            kp_x=params["POS_X_P"], kp_y=params["POS_Y_P"], ki_xy=params["POS_XY_I"],
+            kd_xy=params["POS_XY_D"], kdd_xy=params["POS_XY_DD"], kp_z=params["POS_Z_P"],
+            ki_z=params["POS_Z_I"], kd_z=params["POS_Z_D"], kdd_z=params["POS_Z_DD"],
+            vel_ff=params["POS_VEL_FF"], i_window_m=params["POS_I_WIN_M"], i_limit=params["POS_I_LIM"],
+            tilt_max_rad=math.radians(params["POS_TILT_MAX"]), mass_kg=params["VEH_MASS_KG"],
+            gravity_m_s2=G_M_S2, thrust_max_n=4.0 * params["CA_ROT_TMAX_N"]))
+
+    def run(self, now_us: int, dt_s: float) -> None:
+        bus = self.bus
+        st, ref = bus.state, bus.reference
+        if st is None or ref is None:
+            return
+        d = self.pid.update(st.pos_ned_m, st.vel_ned_m_s, st.acc_ned_m_s2, st.yaw_rad, st.roll_rad,
+                            st.pitch_rad, ref.pos_ned_m, ref.vel_ned_m_s, dt_s)
+        bus.attitude_sp = AttitudeSetpoint(now_us, d.roll_rad, d.pitch_rad, ref.yaw_rad, d.thrust_n)
+
+
+class AttitudeShell:
+    """Eqs. (15), (16), the optional arm-moment feed-forward, and the mixer."""
+
+    def __init__(self, bus: Bus, params: ParamStore, geom: ArmGeometry):
+        self.bus = bus
+        self.geom = geom
+        self.kp, self.kd = params["ATT_RP_P"], params["ATT_RP_D"]
+        self.yaw = YawPid(params["ATT_Y_P"], params["ATT_Y_I"], params["ATT_Y_D"], params["ATT_Y_I_LIM"])
+        self.arm_ff = bool(params["ATT_ARM_FF"])
+        self.mixer = Mixer(params["CA_ROT_ARM_M"], params["CA_ROT_KM"], params["CA_ROT_TMAX_N"])
+
+    def run(self, now_us: int, dt_s: float) -> None:
+        bus = self.bus
+        st, sp = bus.state, bus.attitude_sp
+        if st is None or sp is None:
+            return
+        w = st.omega_frd_rad_s
+        tx, ty = roll_pitch_pd(sp.roll_rad - st.roll_rad, sp.pitch_rad - st.pitch_rad, w[0], w[1], self.kp, self.kd)
+        tz = self.yaw.update(sp.yaw_rad, st.yaw_rad, w[2], dt_s)
+        if self.arm_ff and bus.joints is not None:
+            mx, my, mz = arm_gravity_moment_b(gravity_frd(st.q_wxyz, G_M_S2), bus.joints.q_rad, self.geom)
+            tx, ty, tz = tx - mx, ty - my, tz - mz
+        alloc = self.mixer.allocate(sp.thrust_n, tx, ty, tz)
+        bus.torque_frd_nm = (tx, ty, tz)
+        bus.rotor_cmd = alloc.rotor_cmd
+        bus.saturated = alloc.saturated
+
+
+class JointShell:
+    """Eq. (19) for both joints, with the optional gravity feed-forward."""
+
+    def __init__(self, bus: Bus, params: ParamStore, geom: ArmGeometry):
+        self.bus = bus
+        self.geom = geom
+        self.kp, self.kp1, self.kd = params["JNT_KP"], params["JNT_KP1"], params["JNT_KD"]
+        self.gff = bool(params["JNT_GFF"])
+        self.tau_max = params["AM_TAU_MAX_NM"]
+
+    def run(self, now_us: int, dt_s: float) -> None:
+        bus = self.bus
+        js, ref, st = bus.joints, bus.reference, bus.state
+        if js is None or ref is None:
+            return
+        ff1 = ff2 = 0.0
+        if self.gff and st is not None:
+            g1, g2 = joint_gravity_torque(gravity_frd(st.q_wxyz, G_M_S2), js.q_rad, self.geom)
+            ff1, ff2 = -g1, -g2
+        q, qd, qr = js.q_rad, js.qdot_rad_s, ref.q_rad
+        bus.joint_tau_nm = (
+            joint_pd(qr[0], q[0], qd[0], self.kp, self.kp1, self.kd, ff1, self.tau_max),
+            joint_pd(qr[1], q[1], qd[1], self.kp, self.kp1, self.kd, ff2, self.tau_max),
+        )
+
+
+class FlightCore:
+    def __init__(self, params: ParamStore | None = None, state_source: str = "estimated"):
+        if state_source not in STATE_SOURCES:
+            raise ValueError(f"unknown state source {state_source!r} (choose from {', '.join(STATE_SOURCES)})")
+        self.params = params or ParamStore()
+        self.state_source = state_source
+        self.armed = False
+        self._build()
+
+    def _build(self) -> None:
+        p = self.params
+        self.bus = Bus()
+        self.geom = ArmGeometry.from_params(p)
+        self.estimator = TruthSource() if self.state_source == "truth" else Estimator(p)
+        self.clik = ClikShell(self.bus, p, self.geom)
+        self.position = PositionShell(self.bus, p)
+        self.attitude = AttitudeShell(self.bus, p, self.geom)
+        self.joint = JointShell(self.bus, p, self.geom)
+        self.scheduler = Scheduler([
+            Loop("estimator", period_us(p["SCH_EST_HZ"]), self._run_estimator),
+            Loop("clik", period_us(p["SCH_CLIK_HZ"]), self.clik.run),
+            Loop("position", period_us(p["SCH_POS_HZ"]), self.position.run),
+            Loop("attitude", period_us(p["SCH_ATT_HZ"]), self.attitude.run),
+            Loop("joint", period_us(p["SCH_JNT_HZ"]), self.joint.run),
+        ])
+
+    def reset(self) -> None:
+        """Rebuild every module from the current parameters (after a parameter change)."""
+        target = self.bus.ee_target
+        self._build()
+        self.bus.ee_target = target
+
+    # -- inputs ------------------------------------------------------------------------------
+    def on_imu(self, time_us: int, accel_frd_m_s2, gyro_frd_rad_s) -> None:
+        if self.state_source == "estimated":
+            self.estimator.on_imu(accel_frd_m_s2, gyro_frd_rad_s)
+
+    def on_mag(self, time_us: int, mag_frd_gauss) -> None:
+        if self.state_source == "estimated":
+            self.estimator.on_mag(mag_frd_gauss)
+
+    def on_baro(self, time_us: int, pressure_hpa: float) -> None:
+        if self.state_source == "estimated":
+            self.estimator.on_baro(pressure_hpa)
+
+    def on_gps(self, time_us: int, lat_deg: float, lon_deg: float, alt_msl_m: float, vel_ned_m_s) -> None:
+        if self.state_source == "estimated":
+            self.estimator.on_gps(lat_deg, lon_deg, alt_msl_m, vel_ned_m_s)
+
+    def on_mocap(self, time_us: int, pos_ned_m, q_wxyz) -> None:
+        if self.state_source == "estimated":
+            self.estimator.on_mocap(pos_ned_m, q_wxyz)
+
+    def on_joints(self, time_us: int, q_rad, qdot_rad_s) -> None:
+        self.bus.joints = JointState(time_us, (q_rad[0], q_rad[1]), (qdot_rad_s[0], qdot_rad_s[1]))
+
+    def on_truth(self, time_us: int, pos_ned_m, vel_ned_m_s, acc_ned_m_s2, q_wxyz, omega_frd_rad_s) -> None:
+        if self.state_source == "truth":
+            self.estimator.on_truth(pos_ned_m, vel_ned_m_s, acc_ned_m_s2, q_wxyz, omega_frd_rad_s)
+
+    # -- commands ----------------------------------------------------------------------------
+    def set_ee_target(self, target: EeTarget) -> None:
+        for v in (*target.pos_ned_m, target.yaw_rad, target.pitch_rad):
+            if not math.isfinite(v):
+                raise ValueError("end-effector target must be finite")
+        self.bus.ee_target = target
+
+    def arm(self) -> None:
+        if not self.armed:
+            self.reset()
+            self.armed = True
+
+    def disarm(self) -> None:
+        self.armed = False
+
+    # -- the cycle ---------------------------------------------------------------------------
+    def _run_estimator(self, now_us: int, dt_s: float) -> None:
+        st = self.estimator.update(now_us, dt_s)
+        if st is not None:
+            self.bus.state = st
+
+    def step(self, time_us: int) -> ActuatorOutputs:
+        self.scheduler.tick(time_us)
+        bus = self.bus
+        if not self.armed:
+            return ActuatorOutputs(time_us, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0), False, False)
+        return ActuatorOutputs(time_us, bus.rotor_cmd, bus.joint_tau_nm, True, bus.saturated)

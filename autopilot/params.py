@@ -1,0 +1,207 @@
+"""Parameters: every gain, limit and rate of the autopilot, declared once with PX4-style metadata.
+
+A declaration carries the name (upper case, module prefix, at most 16 characters: the MAVLink
+param_id limit), type (float or int32, the two PX4 uses), unit, range and description. Module
+shells read values once when they are configured, never inside a control law.
+
+Presets: `paper` is the seed paper's printed gains with only the conventions they need (those are
+the declared defaults); `tuned` is this project's gains for the `realistic` vehicle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterator, Literal
+
+ParamType = Literal["float", "int32"]
+
+
+@dataclass(frozen=True)
+class ParamDef:
+    name: str
+    type: ParamType
+    default: float
+    unit: str
+    min: float
+    max: float
+    description: str
+    group: str = ""
+
+    def __post_init__(self) -> None:
+        if not (0 < len(self.name) <= 16) or self.name.upper() != self.name:
+            raise ValueError(f"bad parameter name {self.name!r}: upper case, 1..16 characters")
+        if not (self.min <= self.default <= self.max):
+            raise ValueError(f"{self.name}: default {self.default} outside [{self.min}, {self.max}]")
+
+
+def _f(name, default, unit, lo, hi, desc, group):
+    return ParamDef(name, "float", float(default), unit, float(lo), float(hi), desc, group)
+
+
+def _i(name, default, unit, lo, hi, desc, group):
+    return ParamDef(name, "int32", int(default), unit, int(lo), int(hi), desc, group)
+
+
+PARAM_DEFS: tuple[ParamDef, ...] = (
+    # Scheduler: declared loop rates, driven by sensor timestamps (ARCHITECTURE.md).
+    _i("SCH_JNT_HZ", 500, "Hz", 10, 2000, "Joint loop rate (eq. 19)", "scheduler"),
+    _i("SCH_ATT_HZ", 250, "Hz", 10, 2000, "Attitude loop and mixer rate (eqs. 15, 16)", "scheduler"),
+    _i("SCH_EST_HZ", 250, "Hz", 10, 2000, "Estimator update rate", "scheduler"),
+    _i("SCH_POS_HZ", 50, "Hz", 1, 500, "Position loop rate (eqs. 17, 18)", "scheduler"),
+    _i("SCH_CLIK_HZ", 50, "Hz", 1, 500, "Closed-loop inverse kinematics rate (eq. 14)", "scheduler"),
+    # Airframe geometry and mass, used by the mixer, CLIK and the feed-forward terms.
+    _f("VEH_MASS_KG", 2.11, "kg", 0.1, 20, "Total vehicle mass, quadrotor plus arm", "airframe"),
+    _f("CA_ROT_ARM_M", 0.21, "m", 0.05, 1.0, "Rotor distance from the centre (quad X)", "airframe"),
+    _f("CA_ROT_KM", 0.016, "m", 0.0, 0.2, "Rotor drag torque per unit thrust", "airframe"),
+    _f("CA_ROT_TMAX_N", 10.35, "N", 0.5, 100, "Maximum thrust of one rotor (command 1.0)", "airframe"),
+    _f("AM_BASE_Z_M", 0.1184, "m", 0.0, 1.0, "Joint 1 below the quadrotor centre of mass", "arm"),
+    _f("AM_L1_M", 0.14, "m", 0.01, 1.0, "Link 1 length, joint 1 to joint 2", "arm"),
+    _f("AM_L2_M", 0.13587, "m", 0.01, 1.0, "Link 2 length, joint 2 to end-effector", "arm"),
+    _f("AM_L1_KG", 0.045, "kg", 0.0, 2.0, "Link 1 mass", "arm"),
+    _f("AM_L2_KG", 0.035, "kg", 0.0, 2.0, "Link 2 mass (plus payload)", "arm"),
+    _f("AM_L1_COM_M", 0.07, "m", 0.0, 1.0, "Link 1 centre of mass from joint 1", "arm"),
+    _f("AM_L2_COM_M", 0.067935, "m", 0.0, 1.0, "Link 2 centre of mass from joint 2", "arm"),
+    _f("AM_TAU_MAX_NM", 2.5, "N m", 0.01, 50, "Servo torque limit (HIL channel scale)", "arm"),
+    _f("AM_Q_MIN_RAD", -2.0, "rad", -3.14, 0.0, "Joint angle lower limit", "arm"),
+    _f("AM_Q_MAX_RAD", 2.0, "rad", 0.0, 3.14, "Joint angle upper limit", "arm"),
+    # Attitude loop, eq. (15) roll/pitch PD and eq. (16) yaw PID, series form.
+    _f("ATT_RP_P", 5.0, "N m/rad", 0.0, 100, "Roll/pitch gain Kp of U = Kp (e - Kd w)", "attitude"),
+    _f("ATT_RP_D", 5.0, "s", 0.0, 100, "Roll/pitch rate gain Kd (inside the bracket)", "attitude"),
+    _f("ATT_Y_P", -3.0, "N m/rad", -100, 100, "Yaw gain Kp; applied as tau_z = -U_yaw", "attitude"),
+    _f("ATT_Y_I", 0.001, "1/s", 0.0, 100, "Yaw integral gain Ki (inside the bracket)", "attitude"),
+    _f("ATT_Y_D", 0.01, "s", 0.0, 100, "Yaw rate gain Kd (inside the bracket)", "attitude"),
+    _f("ATT_Y_I_LIM", 0.5, "rad s", 0.0, 100, "Yaw integrator clamp", "attitude"),
+    _i("ATT_ARM_FF", 0, "", 0, 1, "Feed-forward of the arm's gravity moment on the body", "attitude"),
+    # Position loop, eqs. (17) and (18), series form, output read as an acceleration.
+    _f("POS_X_P", 10.0, "1/s^2", -100, 100, "x (forward) gain Kp -> pitch demand", "position"),
+    _f("POS_Y_P", -10.0, "1/s^2", -100, 100, "y (left) gain Kp -> roll demand", "position"),
+    _f("POS_XY_I", 0.1, "1/s", 0.0, 10, "Horizontal integral gain Ki (inside the bracket)", "position"),
+    _f("POS_XY_D", 7.0, "s", 0.0, 100, "Horizontal velocity gain Kd (inside the bracket)", "position"),
+    _f("POS_XY_DD", 1.0, "s^2", 0.0, 100, "Horizontal acceleration gain Kdd (inside the bracket)", "position"),
+    _f("POS_Z_P", 10.0, "1/s^2", 0.0, 100, "Height gain Kp", "position"),
+    _f("POS_Z_I", 0.1, "1/s", 0.0, 10, "Height integral gain Ki", "position"),
+    _f("POS_Z_D", 5.0, "s", 0.0, 100, "Height velocity gain Kd", "position"),
+    _f("POS_Z_DD", 1.0, "s^2", 0.0, 100, "Height acceleration gain Kdd (solved implicitly)", "position"),
+    _f("POS_VEL_FF", 0.0, "", 0.0, 1.0, "Velocity feed-forward of the CLIK reference (0 = paper)", "position"),
+    _f("POS_I_WIN_M", 0.0, "m", 0.0, 10, "Integrate only within this error (0 = always)", "position"),
+    _f("POS_I_LIM", 5.0, "m s", 0.0, 100, "Integrator clamp per axis", "position"),
+    _f("POS_TILT_MAX", 35.0, "deg", 1.0, 80, "Tilt setpoint limit", "position"),
+    # Joint loop, eq. (19).
+    _f("JNT_KP", 1.0, "", 0.0, 100, "Joint outer gain Kp of U = Kp (Kp1 e - Kd qd)", "joint"),
+    _f("JNT_KP1", 50.0, "N m/rad", 0.0, 1000, "Joint angle gain Kp1", "joint"),
+    _f("JNT_KD", 0.1, "N m s/rad", 0.0, 100, "Joint rate gain Kd", "joint"),
+    _i("JNT_GFF", 0, "", 0, 1, "Joint gravity feed-forward (0 = paper)", "joint"),
+    # CLIK, eq. (14).
+    _f("CLIK_K_POS", 1.0, "1/s", 0.0, 100, "CLIK gain on the end-effector position error", "clik"),
+    _f("CLIK_K_ATT", 1.0, "1/s", 0.0, 100, "CLIK gain on the end-effector attitude error", "clik"),
+    _f("CLIK_PINV_TOL", 1e-6, "", 1e-12, 0.1, "Pseudo-inverse cut-off, relative to the largest singular value", "clik"),
+    _f("CLIK_SPEED_MAX", 0.0, "m/s", 0.0, 10, "End-effector path speed limit (0 = step target)", "clik"),
+    # Estimator.
+    _i("EST_AID", 0, "", 0, 1, "Aiding source: 0 motion capture, 1 GPS + barometer + magnetometer", "estimator"),
+    _f("EST_GYR_NOISE", 0.00015, "rad/s/rtHz", 1e-5, 1, "Gyro noise density (attitude filter)", "estimator"),
+    _f("EST_GB_RW", 1e-5, "rad/s^2/rtHz", 1e-7, 1, "Gyro bias random walk (attitude filter)", "estimator"),
+    _f("EST_GB_INIT", 0.01, "rad/s", 1e-5, 1, "Initial gyro bias uncertainty", "estimator"),
+    _f("EST_MOCAP_ATT", 0.0087, "rad", 1e-5, 1, "Motion-capture attitude noise", "estimator"),
+    _f("EST_GRAV_NOISE", 0.05, "rad", 1e-4, 10, "Tilt/heading observation noise without mocap", "estimator"),
+    _f("EST_ACC_NOISE", 0.35, "m/s^2", 0.001, 10, "Accelerometer process noise (position filter)", "estimator"),
+    _f("EST_MOCAP_NOISE", 0.001, "m", 1e-5, 1, "Motion-capture position noise", "estimator"),
+    _f("EST_GPS_NOISE", 0.5, "m", 0.01, 100, "GPS position noise", "estimator"),
+    _f("EST_GPSV_NOISE", 0.1, "m/s", 0.001, 10, "GPS velocity noise", "estimator"),
+    _f("EST_ACC_LP_HZ", 10.0, "Hz", 0.0, 100, "Low-pass on the published acceleration (0 = none)", "estimator"),
+    _f("EST_BARO_NOISE", 0.3, "m", 0.01, 100, "Barometer altitude noise", "estimator"),
+)
+
+DEFS_BY_NAME: dict[str, ParamDef] = {d.name: d for d in PARAM_DEFS}
+
+# The `tuned` preset: gains for the realistic Pelican (inertia diag(0.0347, 0.0458, 0.0805) kg m^2,
+# 20 ms rotor lag). Why each value (README "Tuned gains" has the measured effect):
+# - attitude: P = I wn^2 with wn ~ 12.5 rad/s on Ixx, D = 2 zeta / wn with zeta ~ 0.7, below the
+#   rotor-lag pole at 50 rad/s; yaw likewise on Izz (tau_z = -U_yaw, so Kp < 0 as in the paper).
+# - feed-forward of the arm's gravity moment (attitude) and of joint gravity (joints) remove the
+#   trim the paper leaves to the integrators and the joint sag behind its 2.5e-3 rad floor.
+# - position: wn ~ 2.4 rad/s, zeta ~ 0.7, velocity feed-forward of the CLIK reference; Kdd off
+#   (the fast attitude loop makes it unnecessary); integrators only within 1 cm, so they trim
+#   the last millimetres without winding up during the approach.
+# - CLIK: the target is approached on a minimum-jerk path at <= 0.5 m/s (peak tilt ~2 deg
+#   instead of ~22 deg for a step), and K = 3 1/s pulls the reference onto that path.
+TUNED: dict[str, float] = {
+    "ATT_RP_P": 5.5,
+    "ATT_RP_D": 0.11,
+    "ATT_Y_P": -2.0,
+    "ATT_Y_I": 0.2,
+    "ATT_Y_D": 0.25,
+    "ATT_ARM_FF": 1,
+    "POS_X_P": 6.0,
+    "POS_Y_P": -6.0,
+    "POS_XY_I": 0.5,
+    "POS_XY_D": 0.6,
+    "POS_XY_DD": 0.0,
+    "POS_Z_P": 8.0,
+    "POS_Z_I": 0.5,
+    "POS_Z_D": 0.55,
+    "POS_Z_DD": 0.0,
+    "POS_VEL_FF": 1.0,
+    "POS_I_WIN_M": 0.01,
+    "JNT_GFF": 1,
+    "CLIK_K_POS": 3.0,
+    "CLIK_K_ATT": 3.0,
+    "CLIK_SPEED_MAX": 0.5,
+}
+
+PRESETS: dict[str, dict[str, float]] = {"paper": {}, "tuned": TUNED}
+
+
+class ParamError(ValueError):
+    """A rejected parameter operation; the message says why."""
+
+
+class ParamStore:
+    """Current values, in declaration order (a stable index for the MAVLink PARAM protocol)."""
+
+    def __init__(self, preset: str = "paper", overrides: dict[str, float] | None = None):
+        self._values: dict[str, float] = {d.name: d.default for d in PARAM_DEFS}
+        self.apply_preset(preset)
+        for k, v in (overrides or {}).items():
+            self.set(k, v)
+
+    def apply_preset(self, preset: str) -> None:
+        try:
+            values = PRESETS[preset]
+        except KeyError:
+            raise ParamError(f"unknown gain preset {preset!r} (choose from {', '.join(PRESETS)})") from None
+        for k, v in values.items():
+            self.set(k, v)
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    def get(self, name: str) -> float:
+        if name not in self._values:
+            raise ParamError(f"unknown parameter {name!r}")
+        return self._values[name]
+
+    def set(self, name: str, value: float) -> float:
+        d = DEFS_BY_NAME.get(name)
+        if d is None:
+            raise ParamError(f"unknown parameter {name!r}")
+        v = float(value)
+        if not math.isfinite(v):
+            raise ParamError(f"{name}: value must be finite, got {value!r}")
+        if d.type == "int32":
+            if v != int(v):
+                raise ParamError(f"{name}: integer parameter, got {value!r}")
+            v = int(v)
+        if not (d.min <= v <= d.max):
+            raise ParamError(f"{name}: {value!r} outside [{d.min:g}, {d.max:g}] {d.unit}".rstrip())
+        self._values[name] = v
+        return v
+
+    def items(self) -> Iterator[tuple[str, float]]:
+        return iter(self._values.items())
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)

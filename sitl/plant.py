@@ -1,0 +1,254 @@
+"""The plant: MuJoCo physics of the Pelican with its arm, stepped in sensor-sized chunks.
+
+One sensor step (default 2 ms, 500 Hz) is `physics_hz / imu_hz` physics steps (default 2 at
+1 kHz). The cycle is the lockstep one PX4 simulators use:
+
+    sample()   readings at the current time t (ideal values + sensor models, NED/FRD)
+    apply(..)  actuator commands that hold over [t, t + step)
+    advance()  integrate to t + step
+
+Actuators: rotors 0..3 in PX4 quad-X order take a normalized command 0..1 (thrust = max thrust
+times the command, through a first-order lag in the `realistic` preset); the two arm servos take
+a joint torque in N m, clamped to the servo's limit.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from sitl.frames import quat_world_flu_to_ned_frd, vec_world_to_ned
+from sitl.model.presets import (
+    ARM_JOINTS,
+    ROTOR_ACTUATORS,
+    SERVO_ACTUATORS,
+    VehiclePreset,
+    build_model,
+    get_preset,
+)
+from sitl.sensors import (
+    BaroReading,
+    GpsReading,
+    ImuReading,
+    JointReading,
+    MagReading,
+    MocapReading,
+    SensorConfig,
+    SensorSuite,
+)
+
+KEYFRAMES = ("hover", "ground")
+
+
+class Truth(NamedTuple):
+    """Ground truth at the sample time, NED/FRD (what HIL_STATE_QUATERNION carries, and more)."""
+
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_m_s: tuple[float, float, float]
+    q_wxyz: tuple[float, float, float, float]  # body FRD -> NED
+    omega_frd_rad_s: tuple[float, float, float]
+    accel_ned_m_s2: tuple[float, float, float]  # kinematic acceleration of the body origin
+    ee_pos_ned_m: tuple[float, float, float]
+    ee_q_wxyz: tuple[float, float, float, float]  # end-effector frame -> NED
+    q_rad: tuple[float, float]
+    qdot_rad_s: tuple[float, float]
+
+
+class PlantSample(NamedTuple):
+    time_us: int
+    imu: ImuReading
+    mag: MagReading | None
+    baro: BaroReading | None
+    gps: GpsReading | None
+    mocap: MocapReading | None
+    joints: JointReading | None
+    truth: Truth
+
+
+class Plant:
+    def __init__(
+        self,
+        preset: VehiclePreset | str = "paper",
+        seed: int = 0,
+        sensors: SensorConfig | None = None,
+        physics_hz: int = 1000,
+    ):
+        self.preset = get_preset(preset) if isinstance(preset, str) else preset
+        self.sensor_config = sensors or SensorConfig()
+        rates = self.sensor_config.rates
+        if physics_hz % rates.imu_hz:
+            raise ValueError(f"physics rate {physics_hz} Hz is not a multiple of the IMU rate {rates.imu_hz} Hz")
+        self._decim = {}
+        for name in ("mag", "baro", "gps", "mocap", "joints"):
+            hz = getattr(rates, f"{name}_hz")
+            if hz <= 0 or rates.imu_hz % hz:
+                raise ValueError(f"{name} rate {hz} Hz must divide the IMU rate {rates.imu_hz} Hz")
+            self._decim[name] = rates.imu_hz // hz
+        self.model = build_model(self.preset)
+        self.model.opt.timestep = 1.0 / physics_hz
+        self.data = mujoco.MjData(self.model)
+        self.substeps = physics_hz // rates.imu_hz
+        self.step_us = 1_000_000 // rates.imu_hz
+        self.seed = seed
+        m = self.model
+        self._rotor_ids = [m.actuator(n).id for n in ROTOR_ACTUATORS]
+        self._servo_ids = [m.actuator(n).id for n in SERVO_ACTUATORS]
+        if self._rotor_ids != [0, 1, 2, 3] or self._servo_ids != [4, 5]:
+            raise ValueError("model actuators must be rotor0..3 then servo1..2")
+        self.servo_torque_max_nm = float(m.actuator_ctrlrange[4, 1])
+        adr = {m.sensor(i).name: int(m.sensor_adr[i]) for i in range(m.nsensor)}
+        self._a_accel = adr["accel"]
+        self._a_gyro = adr["gyro"]
+        self._a_mag = adr["mag"]
+        self._a_pos = adr["body_pos"]
+        self._a_quat = adr["body_quat"]
+        self._a_vel = adr["body_linvel"]
+        self._a_eepos = adr["ee_pos"]
+        self._a_eequat = adr["ee_quat"]
+        self._a_q = (adr["q1"], adr["q2"])
+        self._a_qd = (adr["qd1"], adr["qd2"])
+        self._joint_qpos = [int(m.jnt_qposadr[m.joint(j).id]) for j in ARM_JOINTS]
+        self._g = -float(m.opt.gravity[2])
+        self.total_mass_kg = float(m.body_subtreemass[m.body("pelican").id])
+        self.reset("hover")
+
+    # -- lifecycle ------------------------------------------------------------------------------
+    def reset(self, keyframe: str = "hover", seed: int | None = None) -> None:
+        if keyframe not in KEYFRAMES:
+            raise ValueError(f"unknown keyframe {keyframe!r} (choose from {', '.join(KEYFRAMES)})")
+        if seed is not None:
+            self.seed = seed
+        m, d = self.model, self.data
+        mujoco.mj_resetDataKeyframe(m, d, m.key(keyframe).id)
+        if keyframe == "hover":
+            d.ctrl[:] = self.hover_trim()
+        if m.na:
+            d.act[:] = d.ctrl[: m.na]
+        self.sensors = SensorSuite(self.sensor_config, self.seed)
+        self._tick = 0
+        mujoco.mj_forward(m, d)
+
+    @property
+    def time_us(self) -> int:
+        return self._tick * self.step_us
+
+    def hover_trim(self) -> np.ndarray:
+        """Controls that hold the current pose still: servos hold the arm, rotors carry the weight
+        and cancel the arm's gravity moment about the body origin (yaw moment zero)."""
+        m, d = self.model, self.data
+        mujoco.mj_forward(m, d)
+        body = m.body("pelican").id
+        R = d.xmat[body].reshape(3, 3)
+        com_b = R.T @ (d.subtree_com[body] - d.xpos[body])
+        weight_b = R.T @ np.array([0.0, 0.0, -self._g * self.total_mass_kg])
+        need = -np.cross(com_b, weight_b)  # torque the rotors must supply
+        A = np.zeros((4, 4))
+        for j, aid in enumerate(self._rotor_ids):
+            site = m.actuator_trnid[aid, 0]
+            r = m.site_pos[site]
+            gear = m.actuator_gear[aid]
+            f = np.array([0.0, 0.0, gear[2]]) * m.actuator_gainprm[aid, 0]
+            t = np.cross(r, f) + np.array([0.0, 0.0, gear[5]]) * m.actuator_gainprm[aid, 0]
+            A[:, j] = [f[2], t[0], t[1], t[2]]
+        u = np.linalg.solve(A, [-weight_b[2], need[0], need[1], need[2]])
+        ctrl = np.zeros(m.nu)
+        ctrl[:4] = u
+        dofs = [int(m.jnt_dofadr[m.joint(j).id]) for j in ARM_JOINTS]
+        ctrl[4:6] = d.qfrc_bias[dofs]
+        return ctrl
+
+    # -- lockstep cycle -------------------------------------------------------------------------
+    def apply(self, rotor_cmd, servo_torque_nm) -> None:
+        """Hold these commands until the next sample. NaN or out-of-range values are clamped."""
+        ctrl = self.data.ctrl
+        lim = self.servo_torque_max_nm
+        for i in range(4):
+            u = rotor_cmd[i]
+            ctrl[i] = 0.0 if not (u > 0.0) else (1.0 if u > 1.0 else u)
+        for i in range(2):
+            t = servo_torque_nm[i]
+            ctrl[4 + i] = 0.0 if t != t else (lim if t > lim else (-lim if t < -lim else t))
+
+    def advance(self) -> None:
+        m, d = self.model, self.data
+        for _ in range(self.substeps):
+            mujoco.mj_step(m, d)
+        self._tick += 1
+
+    def truth(self) -> Truth:
+        """Ground truth of the state the last `sample()` (or reset) computed."""
+        sd = self.data.sensordata.tolist()
+        return self._truth(sd)
+
+    def _truth(self, sd: list[float]) -> Truth:
+        a, g = self._a_accel, self._a_gyro
+        qa = self._a_quat
+        qw, qx, qy, qz = sd[qa], sd[qa + 1], sd[qa + 2], sd[qa + 3]
+        fx, fy, fz = sd[a], sd[a + 1], sd[a + 2]
+        # specific force (body FLU) -> world acceleration: a = R f + g
+        ax = (1 - 2 * (qy * qy + qz * qz)) * fx + 2 * (qx * qy - qw * qz) * fy + 2 * (qx * qz + qw * qy) * fz
+        ay = 2 * (qx * qy + qw * qz) * fx + (1 - 2 * (qx * qx + qz * qz)) * fy + 2 * (qy * qz - qw * qx) * fz
+        az = 2 * (qx * qz - qw * qy) * fx + 2 * (qy * qz + qw * qx) * fy + (1 - 2 * (qx * qx + qy * qy)) * fz - self._g
+        p, v, ep, eq = self._a_pos, self._a_vel, self._a_eepos, self._a_eequat
+        return Truth(
+            pos_ned_m=vec_world_to_ned(sd[p : p + 3]),
+            vel_ned_m_s=vec_world_to_ned(sd[v : v + 3]),
+            q_wxyz=quat_world_flu_to_ned_frd((qw, qx, qy, qz)),
+            omega_frd_rad_s=vec_world_to_ned(sd[g : g + 3]),
+            accel_ned_m_s2=vec_world_to_ned((ax, ay, az)),
+            ee_pos_ned_m=vec_world_to_ned(sd[ep : ep + 3]),
+            ee_q_wxyz=quat_world_flu_to_ned_frd(sd[eq : eq + 4]),
+            q_rad=(sd[self._a_q[0]], sd[self._a_q[1]]),
+            qdot_rad_s=(sd[self._a_qd[0]], sd[self._a_qd[1]]),
+        )
+
+    def sample(self) -> PlantSample:
+        """Sensor readings at the current time; slower sensors report on their own ticks."""
+        mujoco.mj_forward(self.model, self.data)
+        sd = self.data.sensordata.tolist()
+        truth = self._truth(sd)
+        s = self.sensors
+        k = self._tick
+        dec = self._decim
+        a, g, mg = self._a_accel, self._a_gyro, self._a_mag
+        imu = s.imu(vec_world_to_ned(sd[a : a + 3]), truth.omega_frd_rad_s)
+        mag = s.mag(vec_world_to_ned(sd[mg : mg + 3])) if k % dec["mag"] == 0 else None
+        cfg = self.sensor_config
+        baro = s.baro(cfg.home_alt_m - truth.pos_ned_m[2]) if k % dec["baro"] == 0 else None
+        gps = s.gps(truth.pos_ned_m, truth.vel_ned_m_s) if cfg.gps_enabled and k % dec["gps"] == 0 else None
+        mocap = s.mocap(truth.pos_ned_m, truth.q_wxyz) if cfg.mocap_enabled and k % dec["mocap"] == 0 else None
+        joints = s.joints(truth.q_rad, truth.qdot_rad_s) if k % dec["joints"] == 0 else None
+        return PlantSample(self.time_us, imu, mag, baro, gps, mocap, joints, truth)
+
+    # -- disturbances ---------------------------------------------------------------------------
+    def set_payload_mass(self, mass_kg: float) -> None:
+        """A point mass at the end-effector (grasped object), modelled as a weight on the last link."""
+        m = self.model
+        link = m.body("link2").id
+        base = getattr(self, "_link2_mass0", None)
+        if base is None:
+            self._link2_mass0 = base = (float(m.body_mass[link]), m.body_ipos[link].copy())
+        mass0, ipos0 = base
+        ee_x = float(m.site_pos[m.site("ee").id][0])
+        total = mass0 + mass_kg
+        m.body_mass[link] = total
+        m.body_ipos[link] = (ipos0 * mass0 + np.array([ee_x, 0.0, 0.0]) * mass_kg) / total
+        mujoco.mj_setConst(m, self.data)
+        self.total_mass_kg = float(m.body_subtreemass[m.body("pelican").id])
+
+    def set_wind_force(self, force_ned_n) -> None:
+        """A constant external force on the body origin (steady wind), NED newtons."""
+        fw = vec_world_to_ned(force_ned_n)
+        self.data.xfrc_applied[self.model.body("pelican").id, :3] = fw
+
+
+def rotor_thrust_n(preset: VehiclePreset, cmd: float) -> float:
+    """Steady-state thrust for a normalized command (the linear rotor model)."""
+    return preset.rotor_thrust_max_n * min(max(cmd, 0.0), 1.0)
+
+
+def degrees(x: float) -> float:
+    return math.degrees(x)
