@@ -1,0 +1,44 @@
+"""Command-line plumbing shared by every `amv-*` program (no flight logic here).
+
+`run_app` runs a typer app so that every user error is one line on stderr and exit code 2 (no
+usage panel, no traceback), the way a ground-station user scripting these tools expects.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+from typer.exceptions import TyperException
+
+
+class UserError(Exception):
+    """A bad argument or an unusable resource: reported as one line, exit code 2."""
+
+    exit_code = 2
+
+
+def fail(message: str) -> None:
+    raise UserError(message)
+
+
+def run_app(app: typer.Typer, prog: str, argv: list[str] | None = None) -> int:
+    try:
+        rv = app(args=argv, prog_name=prog, standalone_mode=False)
+    except UserError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return e.exit_code
+    except typer.Exit as e:
+        return int(getattr(e, "exit_code", 0) or 0)
+    except typer.Abort:
+        print(f"{prog}: aborted", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    except TyperException as e:  # usage errors: bad option, bad value, unknown command
+        fmt = getattr(e, "format_message", None)
+        msg = fmt() if callable(fmt) else str(e)
+        print(f"{prog}: error: {' '.join(str(msg).split())}", file=sys.stderr)
+        return int(getattr(e, "exit_code", 2) or 2)
+    return int(rv) if isinstance(rv, int) else 0

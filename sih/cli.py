@@ -1,0 +1,144 @@
+"""`amv-sim`: fly the paper's task in-process and write metrics, time series and figures.
+
+    amv-sim paper [--gains paper|tuned] [--inertia paper|realistic] [--state truth|estimated]
+                  [--duration S] [--seed N] [--no-noise] [--set NAME=VALUE ...] --out DIR
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from autopilot.core import STATE_SOURCES
+from autopilot.params import PRESETS as GAIN_PRESETS
+from autopilot.params import ParamError, ParamStore
+from clitools import UserError, fail, run_app
+from sih.metrics import flight_metrics
+from sih.runner import PAPER_EE_TARGET_NED_M, RunConfig, RunResult, run
+from sitl.model.presets import PRESETS as VEHICLE_PRESETS
+
+app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, no_args_is_help=True,
+                  help="In-process simulation (plant and autopilot in one process, no sockets).")
+
+
+@app.callback()
+def _group() -> None:
+    """In-process simulation (plant and autopilot in one process, no sockets)."""
+
+
+def _choice(name: str, value: str, choices) -> str:
+    if value not in choices:
+        fail(f"unknown {name} {value!r} (choose from {', '.join(choices)})")
+    return value
+
+
+def _parse_sets(sets: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for item in sets:
+        name, sep, value = item.partition("=")
+        if not sep:
+            fail(f"--set expects NAME=VALUE, got {item!r}")
+        try:
+            out[name.strip().upper()] = float(value)
+        except ValueError:
+            fail(f"--set {name}: {value!r} is not a number")
+    return out
+
+
+def prepare_out_dir(out: Path) -> Path:
+    """Create DIR (and parents) and check it is writable, or fail with one line."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        fail(f"cannot create output directory {str(out)!r}: {e.strerror or e}")
+    if not out.is_dir() or not os.access(out, os.W_OK | os.X_OK):
+        fail(f"output directory {str(out)!r} is not writable")
+    return out
+
+
+def write_outputs(result: RunResult, out: Path, config: dict, title: str, figures: bool = True) -> dict:
+    """metrics.json, timeseries.csv and the figures: the same files for every way of flying."""
+    from gcs.plots import save_timeseries_csv, write_paper_figures
+
+    metrics = flight_metrics(result.record)
+    metrics.update({
+        "rotor_saturation_frac": result.rotor_saturation_frac,
+        "rotor_saturation_after_1s_frac": result.rotor_saturation_after_1s_frac,
+        "sim_time_s": result.sim_time_s,
+        "wall_time_s": result.wall_time_s,
+        "real_time_factor": result.sim_time_s / result.wall_time_s if result.wall_time_s > 0 else None,
+        "config": config,
+    })
+    save_timeseries_csv(result.record, out / "timeseries.csv")
+    if figures:
+        figs = write_paper_figures(result.record, out, title=title)
+        metrics["figures"] = [p.name for p in figs.written]
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    return metrics
+
+
+def _progress_runner(cfg: RunConfig) -> RunResult:
+    from rich.console import Console
+
+    console = Console(stderr=True)
+    if not console.is_terminal:
+        return run(cfg)
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(TextColumn("[bold]flying"), BarColumn(), TextColumn("{task.fields[t]:6.1f} s sim"),
+                  TimeRemainingColumn(), console=console, transient=True) as bar:
+        task = bar.add_task("fly", total=cfg.duration_s, t=0.0)
+        return run(cfg, progress=lambda t: bar.update(task, completed=t, t=t))
+
+
+@app.command()
+def paper(
+    out: Annotated[Path, typer.Option("--out", help="Output directory (created if missing).")],
+    gains: Annotated[str, typer.Option(help="Gain preset: paper | tuned.")] = "paper",
+    inertia: Annotated[str, typer.Option(help="Vehicle preset: paper | realistic.")] = "paper",
+    state: Annotated[str, typer.Option(help="State source: truth | estimated.")] = "truth",
+    duration: Annotated[float, typer.Option(help="Simulated seconds.")] = 120.0,
+    seed: Annotated[int, typer.Option(help="Sensor-noise seed.")] = 0,
+    noise: Annotated[bool, typer.Option("--noise/--no-noise", help="Sensor noise and bias.")] = True,
+    figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write the PNG figures.")] = True,
+    set_: Annotated[list[str], typer.Option("--set", help="Override a parameter: NAME=VALUE.")] = [],  # noqa: B006
+) -> None:
+    """Fly the paper's task: EE from hover to (0.77587, 0.5, 1.3816) m in the paper's frame."""
+    _choice("gain preset", gains, GAIN_PRESETS)
+    _choice("vehicle preset", inertia, VEHICLE_PRESETS)
+    _choice("state source", state, STATE_SOURCES)
+    if not (math.isfinite(duration) and duration > 0):
+        fail(f"--duration must be a positive number of seconds, got {duration}")
+    if seed < 0:
+        fail(f"--seed must be >= 0, got {seed}")
+    overrides = _parse_sets(set_)
+    try:
+        ParamStore(gains, overrides)
+    except ParamError as e:
+        fail(str(e))
+    out = prepare_out_dir(out)
+    cfg = RunConfig(gains=gains, inertia=inertia, state=state, duration_s=duration, seed=seed, noise=noise,
+                    param_overrides=overrides)
+    result = _progress_runner(cfg)
+    config = {"task": "paper", "gains": gains, "inertia": inertia, "state": state, "duration_s": duration,
+              "seed": seed, "noise": noise, "overrides": overrides,
+              "ee_target_ned_m": list(PAPER_EE_TARGET_NED_M)}
+    m = write_outputs(result, out, config, f"paper task: gains {gains}, inertia {inertia}, state {state}", figures)
+    cm = lambda v: "never" if v is None else f"{v:.2f} s"  # noqa: E731
+    print(f"EE error {m['ee_pos_err_m'] * 1000:.3f} mm, attitude {m['ee_att_err_rad']:.2e} rad, "
+          f"settled <1 cm {cm(m['t_settle_1cm_s'])}, <1 mm {cm(m['t_settle_1mm_s'])}, "
+          f"max tilt {m['max_tilt_deg']:.1f} deg, {m['real_time_factor']:.0f}x real time -> {out}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_app(app, "amv-sim", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
