@@ -23,7 +23,7 @@ test: setup
 	$(BIN)/python -m pytest
 
 bench: setup
-	$(BIN)/python bench/bench_sih.py
+	$(BIN)/python bench/bench_inprocess.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache

@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from sih.cli import main
+from sim.cli import main
 
 REQUIRED_METRICS = ("ee_pos_err_m", "ee_att_err_rad", "t_settle_1cm_s", "t_settle_1mm_s", "max_tilt_deg",
                     "rotor_saturation_frac", "sim_time_s", "wall_time_s", "real_time_factor")

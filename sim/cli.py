@@ -19,8 +19,8 @@ from autopilot.core import STATE_SOURCES
 from autopilot.params import PRESETS as GAIN_PRESETS
 from autopilot.params import ParamError, ParamStore
 from clitools import UserError, fail, run_app
-from sih.metrics import flight_metrics
-from sih.runner import PAPER_EE_TARGET_NED_M, RunConfig, RunResult, run
+from sim.metrics import flight_metrics
+from sim.runner import PAPER_EE_TARGET_NED_M, RunConfig, RunResult, run
 from sitl.model.presets import PRESETS as VEHICLE_PRESETS
 
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, no_args_is_help=True,

@@ -3,7 +3,7 @@
 Both are measured in the same run, one after the other, on one core (numpy's BLAS pinned to one
 thread), so machine noise affects both alike. Prints real-time factors and their ratio.
 
-    python bench/bench_sih.py [--duration S] [--repeat N]
+    python bench/bench_inprocess.py [--duration S] [--repeat N]
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import mujoco  # noqa: E402
 
-from sih.runner import RunConfig, run  # noqa: E402
+from sim.runner import RunConfig, run  # noqa: E402
 from sitl.plant import Plant  # noqa: E402
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sih.metrics import flight_metrics, settle_time_s
-from sih.runner import PAPER_EE_TARGET_NED_M, RunConfig, run
+from sim.metrics import flight_metrics, settle_time_s
+from sim.runner import PAPER_EE_TARGET_NED_M, RunConfig, run
 
 
 def _at(rec, name, t_s):
