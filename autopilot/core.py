@@ -35,14 +35,20 @@ from autopilot.topics import (
     Bus,
     EeTarget,
     JointState,
+    PositionTarget,
     Reference,
 )
 
 STATE_SOURCES = ("estimated", "truth")
 
 
-class ClikShell:
-    """EE target -> (optionally shaped) desired path -> CLIK -> references."""
+class ReferenceShell:
+    """Turns the active target into references for the position, yaw and joint loops.
+
+    End-effector mode (an EE target and an arm): target -> optionally shaped desired path ->
+    CLIK (eq. 14). Body mode (a position target, or no joint readings: a plant without an arm):
+    the body position and yaw are the references and the joints hold where they are.
+    """
 
     def __init__(self, bus: Bus, params: ParamStore, geom: ArmGeometry):
         self.bus = bus
@@ -57,6 +63,7 @@ class ClikShell:
         self._path_t0_us = 0
         self._path_T_s = 0.0
         self._desired: list[float] = []
+        self._hold_q: tuple[float, float] | None = None
 
     def _start_path(self, now_us: int, target: EeTarget) -> None:
         to = [*target.pos_ned_m, target.yaw_rad, target.pitch_rad]
@@ -68,11 +75,29 @@ class ClikShell:
         self._path_T_s = min_jerk_duration_s(distance(start[:3], to[:3]), self.speed_max)
         self._target = target
 
+    def _run_body_mode(self, now_us: int, st) -> None:
+        bus = self.bus
+        self.started = False  # re-initialise CLIK from the state when EE mode resumes
+        self._target = None
+        self._desired = []
+        if bus.position_target is None:
+            bus.position_target = PositionTarget(st.pos_ned_m, st.yaw_rad)
+        if self._hold_q is None:
+            ref, js = bus.reference, bus.joints
+            self._hold_q = ref.q_rad if ref is not None else (js.q_rad if js is not None else (0.0, 0.0))
+        t = bus.position_target
+        nan3 = (math.nan, math.nan, math.nan)
+        bus.reference = Reference(now_us, tuple(t.pos_ned_m), (0.0, 0.0, 0.0), t.yaw_rad, self._hold_q, nan3, ())
+
     def run(self, now_us: int, dt_s: float) -> None:
         bus = self.bus
         st, js = bus.state, bus.joints
-        if st is None or js is None:
+        if st is None:
             return
+        if js is None or bus.position_target is not None:
+            self._run_body_mode(now_us, st)
+            return
+        self._hold_q = None
         if not self.started:
             self.clik.reset((*st.pos_ned_m, st.yaw_rad, *js.q_rad))
             p, ypr = ee_state(self.clik.gamma_r, st.pitch_rad, st.roll_rad, self.geom)
@@ -186,13 +211,13 @@ class FlightCore:
         self.bus = Bus()
         self.geom = ArmGeometry.from_params(p)
         self.estimator = TruthSource() if self.state_source == "truth" else Estimator(p)
-        self.clik = ClikShell(self.bus, p, self.geom)
+        self.reference = ReferenceShell(self.bus, p, self.geom)
         self.position = PositionShell(self.bus, p)
         self.attitude = AttitudeShell(self.bus, p, self.geom)
         self.joint = JointShell(self.bus, p, self.geom)
         self.scheduler = Scheduler([
             Loop("estimator", period_us(p["SCH_EST_HZ"]), self._run_estimator),
-            Loop("clik", period_us(p["SCH_CLIK_HZ"]), self.clik.run),
+            Loop("clik", period_us(p["SCH_CLIK_HZ"]), self.reference.run),
             Loop("position", period_us(p["SCH_POS_HZ"]), self.position.run),
             Loop("attitude", period_us(p["SCH_ATT_HZ"]), self.attitude.run),
             Loop("joint", period_us(p["SCH_JNT_HZ"]), self.joint.run),
@@ -200,9 +225,9 @@ class FlightCore:
 
     def reset(self) -> None:
         """Rebuild every module from the current parameters (after a parameter change)."""
-        target = self.bus.ee_target
+        ee, pos = self.bus.ee_target, self.bus.position_target
         self._build()
-        self.bus.ee_target = target
+        self.bus.ee_target, self.bus.position_target = ee, pos
 
     # -- inputs ------------------------------------------------------------------------------
     def on_imu(self, time_us: int, accel_frd_m_s2, gyro_frd_rad_s) -> None:
@@ -234,10 +259,20 @@ class FlightCore:
 
     # -- commands ----------------------------------------------------------------------------
     def set_ee_target(self, target: EeTarget) -> None:
+        """Fly the end-effector to a target (CLIK). Raises ValueError for a non-finite target."""
         for v in (*target.pos_ned_m, target.yaw_rad, target.pitch_rad):
             if not math.isfinite(v):
                 raise ValueError("end-effector target must be finite")
         self.bus.ee_target = target
+        self.bus.position_target = None
+
+    def set_position_target(self, target: PositionTarget) -> None:
+        """Fly the quadrotor body to a position; the arm holds its joints."""
+        for v in (*target.pos_ned_m, target.yaw_rad):
+            if not math.isfinite(v):
+                raise ValueError("position target must be finite")
+        self.bus.position_target = target
+        self.bus.ee_target = None
 
     def arm(self) -> None:
         if not self.armed:

@@ -38,6 +38,13 @@ class EeTarget(NamedTuple):
     pitch_rad: float = 0.0
 
 
+class PositionTarget(NamedTuple):
+    """Where the quadrotor body should go when no end-effector target is active (or no arm)."""
+
+    pos_ned_m: tuple[float, float, float]
+    yaw_rad: float = 0.0
+
+
 class Reference(NamedTuple):
     """CLIK output: references for the position, attitude (yaw) and joint loops."""
 
@@ -73,7 +80,7 @@ class Bus:
     state: VehicleState | None = None
     joints: JointState | None = None
     ee_target: EeTarget | None = None
-    ee_target_time_us: int = 0
+    position_target: PositionTarget | None = None
     reference: Reference | None = None
     attitude_sp: AttitudeSetpoint | None = None
     torque_frd_nm: tuple[float, float, float] = (0.0, 0.0, 0.0)

@@ -6,7 +6,8 @@ random stream, spawned from one seed, so switching one sensor's noise off leaves
 sequences unchanged and two runs with the same seed are identical.
 
 Noise defaults (README.md beside the model gives the sources):
-IMU as PX4's Gazebo iris (ADIS16448-class), mocap about 1 mm / 0.5 deg (an indoor lab),
+IMU a calibrated, vibration-isolated MEMS unit (below the ADIS16448 values of PX4's Gazebo
+plugin, see the model README), mocap about 1 mm / 0.5 deg (an indoor lab),
 GPS near Gazebo's with PX4's default home, a 14-bit absolute encoder on each joint.
 """
 
