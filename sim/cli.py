@@ -18,7 +18,7 @@ import typer
 from autopilot.core import STATE_SOURCES
 from autopilot.params import PRESETS as GAIN_PRESETS
 from autopilot.params import ParamError, ParamStore
-from clitools import UserError, fail, run_app
+from clitools import fail, run_app
 from sim.metrics import flight_metrics
 from sim.runner import PAPER_EE_TARGET_NED_M, RunConfig, RunResult, run
 from sitl.model.presets import PRESETS as VEHICLE_PRESETS

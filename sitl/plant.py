@@ -213,7 +213,7 @@ class Plant:
         s = self.sensors
         k = self._tick
         dec = self._decim
-        a, g, mg = self._a_accel, self._a_gyro, self._a_mag
+        a, mg = self._a_accel, self._a_mag
         imu = s.imu(vec_world_to_ned(sd[a : a + 3]), truth.omega_frd_rad_s)
         mag = s.mag(vec_world_to_ned(sd[mg : mg + 3])) if k % dec["mag"] == 0 else None
         cfg = self.sensor_config
