@@ -129,7 +129,8 @@ class PositionShell:
             kp_x=params["POS_X_P"], kp_y=params["POS_Y_P"], ki_xy=params["POS_XY_I"],
             kd_xy=params["POS_XY_D"], kdd_xy=params["POS_XY_DD"], kp_z=params["POS_Z_P"],
             ki_z=params["POS_Z_I"], kd_z=params["POS_Z_D"], kdd_z=params["POS_Z_DD"],
-            vel_ff=params["POS_VEL_FF"], i_window_m=params["POS_I_WIN_M"], i_limit=params["POS_I_LIM"],
+            vel_ff=params["POS_VEL_FF"], i_window_m=params["POS_I_WIN_M"], i_vref_m_s=params["POS_I_VREF"],
+            i_limit=params["POS_I_LIM"],
             tilt_max_rad=math.radians(params["POS_TILT_MAX"]), mass_kg=params["VEH_MASS_KG"],
             gravity_m_s2=G_M_S2, thrust_max_n=4.0 * params["CA_ROT_TMAX_N"]))
 

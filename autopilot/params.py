@@ -85,6 +85,7 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("POS_Z_DD", 1.0, "s^2", 0.0, 100, "Height acceleration gain Kdd (solved implicitly)", "position"),
     _f("POS_VEL_FF", 0.0, "", 0.0, 1.0, "Velocity feed-forward of the CLIK reference (0 = paper)", "position"),
     _f("POS_I_WIN_M", 0.0, "m", 0.0, 10, "Integrate only within this error (0 = always)", "position"),
+    _f("POS_I_VREF", 0.0, "m/s", 0.0, 10, "Integrate only while the reference is slower (0 = always)", "position"),
     _f("POS_I_LIM", 5.0, "m s", 0.0, 100, "Integrator clamp per axis", "position"),
     _f("POS_TILT_MAX", 35.0, "deg", 1.0, 80, "Tilt setpoint limit", "position"),
     # Joint loop, eq. (19).
@@ -121,8 +122,9 @@ DEFS_BY_NAME: dict[str, ParamDef] = {d.name: d for d in PARAM_DEFS}
 # - feed-forward of the arm's gravity moment (attitude) and of joint gravity (joints) remove the
 #   trim the paper leaves to the integrators and the joint sag behind its 2.5e-3 rad floor.
 # - position: wn ~ 2.4 rad/s, zeta ~ 0.7, velocity feed-forward of the CLIK reference; Kdd off
-#   (the fast attitude loop makes it unnecessary); integrators only within 1 cm, so they trim
-#   the last millimetres without winding up during the approach.
+#   (the fast attitude loop makes it unnecessary); the integrators run only while the reference
+#   is at rest (< 1 cm/s), so they do not wind up during an approach but still remove a steady
+#   disturbance (wind, payload) however large its error.
 # - CLIK: the target is approached on a minimum-jerk path at <= 0.5 m/s (peak tilt ~2 deg
 #   instead of ~22 deg for a step), and K = 3 1/s pulls the reference onto that path.
 TUNED: dict[str, float] = {
@@ -142,7 +144,7 @@ TUNED: dict[str, float] = {
     "POS_Z_D": 0.55,
     "POS_Z_DD": 0.0,
     "POS_VEL_FF": 1.0,
-    "POS_I_WIN_M": 0.01,
+    "POS_I_VREF": 0.01,
     "JNT_GFF": 1,
     "CLIK_K_POS": 3.0,
     "CLIK_K_ATT": 3.0,

@@ -130,9 +130,42 @@ def paper(
               "seed": seed, "noise": noise, "overrides": overrides,
               "ee_target_ned_m": list(PAPER_EE_TARGET_NED_M)}
     m = write_outputs(result, out, config, f"paper task: gains {gains}, inertia {inertia}, state {state}", figures)
+    _print_summary(m, out)
+
+
+@app.command("run")
+def run_scenario(
+    scenario: Annotated[str, typer.Option("--scenario", help="Scenario TOML file, or a bundled name (paper).")],
+    out: Annotated[Path, typer.Option("--out", help="Output directory (created if missing).")],
+    duration: Annotated[float | None, typer.Option(help="Simulated seconds (default: the scenario's).")] = None,
+    figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write the PNG figures.")] = True,
+) -> None:
+    """Fly a scenario file in-process (the same file `amv-sitl --scenario` flies across processes)."""
+    from sim.scenario import ScenarioError, load_scenario
+
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        fail(f"--duration must be a positive number of seconds, got {duration}")
+    try:
+        sc = load_scenario(scenario)
+    except ScenarioError as e:
+        fail(str(e))
+    out = prepare_out_dir(out)
+    cfg = sc.run_config(duration)
+    result = _progress_runner(cfg)
+    config = {"task": "scenario", "scenario": sc.name, "path": str(sc.path), "gains": cfg.gains,
+              "inertia": cfg.inertia, "state": cfg.state, "duration_s": cfg.duration_s, "seed": cfg.seed,
+              "noise": cfg.noise, "overrides": cfg.param_overrides, "path_kind": "in-process"}
+    m = write_outputs(result, out, config, f"scenario {sc.name} (in-process)", figures)
+    _print_summary(m, out)
+
+
+def _print_summary(m: dict, out: Path) -> None:
     cm = lambda v: "never" if v is None else f"{v:.2f} s"  # noqa: E731
-    print(f"EE error {m['ee_pos_err_m'] * 1000:.3f} mm, attitude {m['ee_att_err_rad']:.2e} rad, "
-          f"settled <1 cm {cm(m['t_settle_1cm_s'])}, <1 mm {cm(m['t_settle_1mm_s'])}, "
+    err = m["ee_pos_err_m"]
+    att = m["ee_att_err_rad"]
+    print(f"EE error {err * 1000:.3f} mm, attitude {att:.2e} rad, " if err is not None and att is not None
+          else "EE error n/a, ", end="")
+    print(f"settled <1 cm {cm(m['t_settle_1cm_s'])}, <1 mm {cm(m['t_settle_1mm_s'])}, "
           f"max tilt {m['max_tilt_deg']:.1f} deg, {m['real_time_factor']:.0f}x real time -> {out}")
 
 

@@ -7,7 +7,7 @@ one sensor step (2 ms) at a time, so both paths give the same trajectory for the
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -47,6 +47,8 @@ class RunConfig:
     wind_force_ned_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
     keyframe: str = "hover"
     sensors: SensorConfig | None = None  # None: the defaults (noise on unless `noise` is False)
+    gps: bool = True
+    mocap: bool = True
 
 
 @dataclass
@@ -61,7 +63,7 @@ class RunResult:
 
 def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunResult:
     params = ParamStore(cfg.gains, cfg.param_overrides)
-    sensors = cfg.sensors or SensorConfig()
+    sensors = replace(cfg.sensors or SensorConfig(), gps_enabled=cfg.gps, mocap_enabled=cfg.mocap)
     if not cfg.noise:
         sensors = sensors.without_noise()
     plant = Plant(cfg.inertia, seed=cfg.seed, sensors=sensors)

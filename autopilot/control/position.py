@@ -16,7 +16,10 @@ Decisions (each pinned by a test):
   u_z = Kp [e_z + Ki int(e_z) - Kd v_z] / (1 + Kp Kdd).
 - In x-y the attitude dynamics break that loop, so Kdd acts on the measured acceleration.
 - Optional, off in the `paper` preset: velocity feed-forward of the CLIK reference rate
-  (v -> v - ff v_ref), integration only within POS_I_WIN_M of the reference, integrator clamps.
+  (v -> v - ff v_ref); conditional integration (anti-windup): only within POS_I_WIN_M of the
+  reference, and only while the reference moves slower than POS_I_VREF (so the integrators do
+  not wind up during an approach, yet still take out a steady disturbance such as wind or a
+  payload once the reference is at rest); integrator clamps.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ class PositionGains:
     kdd_z: float = 1.0
     vel_ff: float = 0.0
     i_window_m: float = 0.0  # 0 = integrate always
+    i_vref_m_s: float = 0.0  # integrate only while the reference speed is below this (0 = always)
     i_limit: float = 5.0
     tilt_max_rad: float = math.radians(35.0)
     mass_kg: float = 2.11
@@ -88,9 +92,11 @@ class PositionPid:
         e_u = -(pos_ref_ned_m[2] - pos_ned_m[2])
         v_u = -(vel_ned_m_s[2] - ff * vel_ref_ned_m_s[2])
 
-        self.i_fwd = _integrate(self.i_fwd, e_f, dt_s, g.i_window_m, g.i_limit)
-        self.i_left = _integrate(self.i_left, e_l, dt_s, g.i_window_m, g.i_limit)
-        self.i_up = _integrate(self.i_up, e_u, dt_s, g.i_window_m, g.i_limit)
+        vr = vel_ref_ned_m_s
+        if g.i_vref_m_s <= 0.0 or vr[0] * vr[0] + vr[1] * vr[1] + vr[2] * vr[2] < g.i_vref_m_s * g.i_vref_m_s:
+            self.i_fwd = _integrate(self.i_fwd, e_f, dt_s, g.i_window_m, g.i_limit)
+            self.i_left = _integrate(self.i_left, e_l, dt_s, g.i_window_m, g.i_limit)
+            self.i_up = _integrate(self.i_up, e_u, dt_s, g.i_window_m, g.i_limit)
 
         u_x = g.kp_x * (e_f + g.ki_xy * self.i_fwd - g.kd_xy * v_f - g.kdd_xy * a_f)
         u_y = g.kp_y * (e_l + g.ki_xy * self.i_left - g.kd_xy * v_l - g.kdd_xy * a_l)
