@@ -1,0 +1,202 @@
+"""`amv-autopilot`: the onboard process. Flight core behind a simulator (HIL) link.
+
+    amv-autopilot [--sim tcp:127.0.0.1:4560 | --sensors URI] [--instance I] [--gains paper|tuned]
+                  [--state estimated|truth] [--aid mocap|gps] [--set NAME=VALUE ...]
+                  [--scenario FILE] [--duration S] [--record FILE]
+
+It connects to the simulator as PX4 does (retrying, saying that it waits), takes its clock from
+HIL_SENSOR time and answers each sample with one HIL_ACTUATOR_CONTROLS. `--sensors` is the same
+protocol from a non-simulated source (hardware-in-the-loop rigs, sensor boards): then the
+simulation-only options (`--state truth`, `--scenario`, which starts armed in the air) are refused.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+from autopilot.core import STATE_SOURCES, FlightCore
+from autopilot.mavlink.endpoint import EndpointError, open_endpoint, parse_uri
+from autopilot.mavlink.sim_link import SimLink
+from autopilot.params import PRESETS, ParamError, ParamStore
+from autopilot.recording import AUTOPILOT_COLUMNS, autopilot_row
+from autopilot.scenario import ScenarioError, load_autopilot_scenario
+from clitools import fail, run_app
+
+SIM_BASE_PORT = 4560
+AIDS = {"mocap": 0, "gps": 1}
+
+app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+
+
+def log(msg: str) -> None:
+    print(f"autopilot: {msg}", flush=True)
+
+
+class Recorder:
+    """Rows of `autopilot.recording` at the logged samples (sample time multiple of the period)."""
+
+    def __init__(self, path: Path | None, core: FlightCore, log_hz: float = 100.0):
+        self.path, self.core = path, core
+        self.period_us = int(round(1e6 / log_hz))
+        self.rows: list[list[float]] = []
+
+    def __call__(self, t_us: int, out) -> None:
+        if self.path is not None and t_us % self.period_us == 0:
+            self.rows.append(autopilot_row(t_us, self.core.bus, out))
+
+    def write(self) -> None:
+        if self.path is not None:
+            with open(self.path, "wb") as f:
+                np.save(f, np.array(self.rows, dtype=float).reshape(-1, len(AUTOPILOT_COLUMNS)))
+
+
+def _parse_sets(sets: list[str]) -> dict[str, float]:
+    out = {}
+    for item in sets:
+        name, sep, value = item.partition("=")
+        if not sep:
+            fail(f"--set expects NAME=VALUE, got {item!r}")
+        try:
+            out[name.strip().upper()] = float(value)
+        except ValueError:
+            fail(f"--set {name}: {value!r} is not a number")
+    return out
+
+
+@app.command()
+def main_command(
+    sim: Annotated[str | None, typer.Option("--sim", help="Simulator link URI (default tcp:127.0.0.1:4560+I).")] = None,
+    sensors: Annotated[str | None, typer.Option("--sensors", help="Non-simulated sensor link URI (HIL rig).")] = None,
+    instance: Annotated[int, typer.Option(help="Vehicle instance: ports and MAV_SYS_ID = I + 1.")] = 0,
+    gains: Annotated[str, typer.Option(help="Gain preset: paper | tuned.")] = "tuned",
+    state: Annotated[str, typer.Option(help="State source: estimated | truth (simulation only).")] = "estimated",
+    aid: Annotated[str, typer.Option(help="Estimator aiding: mocap | gps.")] = "mocap",
+    set_: Annotated[list[str], typer.Option("--set", help="Override a parameter: NAME=VALUE.")] = [],  # noqa: B006
+    scenario: Annotated[Path | None, typer.Option(help="Start in a scenario's state (simulation only).")] = None,
+    duration: Annotated[float | None, typer.Option(help="Stop after S seconds of sensor time.")] = None,
+    record: Annotated[Path | None, typer.Option(help="Write the flight record (.npy) here at exit.")] = None,
+) -> None:
+    """The onboard autopilot process."""
+    if sim is not None and sensors is not None:
+        fail("give either --sim or --sensors, not both")
+    if not (0 <= instance <= 9):
+        fail(f"--instance must be 0..9, got {instance}")
+    uri_text = sensors if sensors is not None else (sim or f"tcp:127.0.0.1:{SIM_BASE_PORT + instance}")
+    is_sim = sensors is None
+    try:
+        uri = parse_uri(uri_text)
+    except EndpointError as e:
+        fail(str(e))
+    overrides = _parse_sets(set_)
+    targets = ()
+    if scenario is not None:
+        if not is_sim:
+            fail("--scenario starts the vehicle armed in the air: simulation only, refused on a --sensors link")
+        try:
+            sc = load_autopilot_scenario(scenario)
+        except ScenarioError as e:
+            fail(str(e))
+        gains, state, targets = sc.gains, sc.state, sc.targets
+        overrides = {**sc.params, **overrides}
+        if duration is None:
+            duration = sc.duration_s
+    if gains not in PRESETS:
+        fail(f"unknown gain preset {gains!r} (choose from {', '.join(PRESETS)})")
+    if state not in STATE_SOURCES:
+        fail(f"unknown state source {state!r} (choose from {', '.join(STATE_SOURCES)})")
+    if state == "truth" and not is_sim:
+        fail("--state truth needs a simulator's ground truth: refused on a --sensors link")
+    if aid not in AIDS:
+        fail(f"unknown aiding source {aid!r} (choose from {', '.join(AIDS)})")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        fail(f"--duration must be a positive number of seconds, got {duration}")
+    overrides.setdefault("EST_AID", AIDS[aid])
+    try:
+        params = ParamStore(gains, overrides)
+    except ParamError as e:
+        fail(str(e))
+    sys.exit(fly(uri, params, state, targets, scenario is not None, duration, record, instance))
+
+
+def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, duration_s: float | None,
+        record: Path | None, instance: int) -> int:
+    core = FlightCore(params, state)
+    if start_in_air:
+        core.arm()
+    recorder = Recorder(record, core)
+    stop = {"flag": False}
+
+    def on_signal(signum, frame):
+        stop["flag"] = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    pending = list(targets)
+    first_us: list[int] = []
+
+    def before_step(t_us: int) -> None:
+        if not first_us:
+            first_us.append(t_us)
+        while pending and (t_us - first_us[0]) >= pending[0].time_s * 1e6:
+            core.set_ee_target(pending.pop(0).target)
+
+    link = None
+    try:
+        while not stop["flag"]:
+            ep = open_endpoint(uri, on_wait=log, should_stop=lambda: stop["flag"])
+            if ep is None:
+                break
+            log(f"simulator connected on {uri}")
+            link = SimLink(core, system_id=instance + 1, component_id=1, on_step=recorder, before_step=before_step)
+            ep.send(link.connected())
+            done = False
+            while not stop["flag"]:
+                data = ep.recv(0.5)
+                if data is None:
+                    continue
+                if data == b"":
+                    break
+                out = link.receive(data)
+                if out:
+                    try:
+                        ep.send(out)
+                    except OSError:
+                        break
+                if duration_s is not None and first_us and link.time_us is not None and \
+                        link.time_us - first_us[0] >= int(round(duration_s * 1e6)):
+                    done = True
+                    break
+            ep.close()
+            if done:
+                log(f"{duration_s:g} s of flight done, stopping")
+                break
+            if stop["flag"]:
+                break
+            if duration_s is not None:
+                log("simulator disconnected before the end of the run")
+                return 1
+            log("simulator disconnected; reconnecting")
+            time.sleep(0.2)
+    finally:
+        recorder.write()
+        if link is not None:
+            st = link.stats
+            log(f"{st.sensor_samples} sensor samples, {st.actuator_replies} actuator replies, "
+                f"{link.bad_frames} bad frames skipped")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_app(app, "amv-autopilot", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""The autopilot's MAVLink side: link endpoints and the protocol state machines (sans-IO)."""

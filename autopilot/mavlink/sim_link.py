@@ -1,0 +1,182 @@
+"""The autopilot's end of the simulator link (HIL), as PX4's simulator_mavlink does it. Sans-IO.
+
+    out = link.connected()      HEARTBEAT (once; PX4 sends exactly one here) and the
+                                SET_MESSAGE_INTERVAL requests: HIL_STATE_QUATERNION at 200 Hz,
+                                and SIM_GROUND_TRUTH when the state source is `truth`
+    out = link.receive(data)    every sensor message into the flight core; each HIL_SENSOR with
+                                id 0 sets the clock, runs one core step and is answered with
+                                exactly one HIL_ACTUATOR_CONTROLS carrying the same time_usec
+
+Sensor groups of HIL_SENSOR are used only when all their `fields_updated` bits are set (PX4's
+rule: accel 0x7, gyro 0x38, mag 0x1C0, baro 0x1A00). Messages this link does not use are ignored.
+Plants without an arm send no ARM_JOINT_STATE; the core then flies the quadrotor alone.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+from mavlink_dialect import Codec, mavlink
+
+from autopilot.core import FlightCore
+from autopilot.topics import ActuatorOutputs
+
+# The contract with the plant (tests/contract checks sitl/hil.py agrees).
+ROTOR_CHANNELS = (0, 1, 2, 3)
+JOINT_CHANNELS = (4, 5)
+MODE_FLAG_ARMED = 128
+MODE_FLAG_CUSTOM = 1
+FLAG_LOCKSTEP = 1
+HIL_STATE_INTERVAL_US = 5000
+
+GROUP_ACCEL = 0b111
+GROUP_GYRO = 0b111 << 3
+GROUP_MAG = 0b111 << 6
+GROUP_BARO = (1 << 9) | (1 << 11) | (1 << 12)
+_MOCAP_TYPES = (mavlink.MAV_ESTIMATOR_TYPE_MOCAP, mavlink.MAV_ESTIMATOR_TYPE_VISION, mavlink.MAV_ESTIMATOR_TYPE_VIO)
+
+
+@dataclass
+class SimLinkStats:
+    sensor_samples: int = 0
+    actuator_replies: int = 0
+    gps: int = 0
+    mocap: int = 0
+    joints: int = 0
+    truth: int = 0
+    ignored: int = 0
+    nonprimary_imu: int = 0
+    out_of_order: int = 0
+
+
+class SimLink:
+    def __init__(self, core: FlightCore, system_id: int = 1, component_id: int = 1,
+                 on_step: Callable[[int, ActuatorOutputs], None] | None = None,
+                 before_step: Callable[[int], None] | None = None):
+        self.core = core
+        self.codec = Codec(system_id, component_id)
+        self.system_id = system_id
+        self.tau_max_nm = core.params["AM_TAU_MAX_NM"]
+        self.want_truth = core.state_source == "truth"
+        self.on_step = on_step  # after each core step: (time_us, outputs), e.g. a recorder
+        self.before_step = before_step  # before each core step: (time_us), e.g. a target timeline
+        self.stats = SimLinkStats()
+        self.time_us: int | None = None
+        self._truth_precise = False
+        self._last_out = ActuatorOutputs(0, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0), False, False)
+
+    @property
+    def bad_frames(self) -> int:
+        return self.codec.bad_frames
+
+    def connected(self) -> bytes:
+        """What to send as soon as the simulator accepted the connection."""
+        pack = self.codec.pack
+        base = MODE_FLAG_CUSTOM | (MODE_FLAG_ARMED if self.core.armed else 0)
+        out = [pack(mavlink.MAVLink_heartbeat_message(
+            type=mavlink.MAV_TYPE_QUADROTOR, autopilot=mavlink.MAV_AUTOPILOT_PX4, base_mode=base,
+            custom_mode=0, system_status=mavlink.MAV_STATE_ACTIVE if self.core.armed else mavlink.MAV_STATE_STANDBY,
+            mavlink_version=3))]
+        requests = [(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, HIL_STATE_INTERVAL_US)]
+        if self.want_truth:
+            requests.append((mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH, 1))  # every sensor step
+        for msg_id, interval in requests:
+            out.append(pack(mavlink.MAVLink_command_long_message(
+                target_system=0, target_component=0, command=mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                confirmation=0, param1=msg_id, param2=interval, param3=0, param4=0, param5=0, param6=0, param7=0)))
+        return b"".join(out)
+
+    def receive(self, data: bytes) -> bytes:
+        out = []
+        for msg in self.codec.parse(data):
+            reply = self._dispatch(msg)
+            if reply is not None:
+                out.append(reply)
+        return b"".join(out)
+
+    def _dispatch(self, msg) -> bytes | None:
+        mid = msg.get_msgId()
+        core = self.core
+        if mid == mavlink.MAVLINK_MSG_ID_HIL_SENSOR:
+            return self._hil_sensor(msg)
+        t = self.time_us if self.time_us is not None else 0
+        if mid == mavlink.MAVLINK_MSG_ID_HIL_GPS:
+            if msg.fix_type >= 3:
+                self.stats.gps += 1
+                core.on_gps(t, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
+                            (msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01))
+        elif mid == mavlink.MAVLINK_MSG_ID_ODOMETRY:
+            if msg.estimator_type in _MOCAP_TYPES and msg.frame_id in (mavlink.MAV_FRAME_LOCAL_NED,
+                                                                       mavlink.MAV_FRAME_LOCAL_FRD):
+                self.stats.mocap += 1
+                core.on_mocap(t, (msg.x, msg.y, msg.z), tuple(msg.q))
+        elif mid == mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE:
+            if not self.want_truth and msg.joint_count >= 2:
+                self.stats.joints += 1
+                core.on_joints(t, tuple(msg.position[:2]), tuple(msg.velocity[:2]))
+        elif mid == mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH:
+            self.stats.truth += 1
+            self._truth_precise = True
+            core.on_truth(t, tuple(msg.position), tuple(msg.velocity), tuple(msg.acceleration), tuple(msg.q),
+                          tuple(msg.angular_velocity))
+            jq, jv = msg.joint_position, msg.joint_velocity
+            if self.want_truth and math.isfinite(jq[0]) and math.isfinite(jq[1]):
+                core.on_joints(t, (jq[0], jq[1]), (jv[0], jv[1]))
+        elif mid == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+            if not self._truth_precise:
+                self._coarse_truth(t, msg)
+        else:
+            self.stats.ignored += 1
+        return None
+
+    def _coarse_truth(self, t: int, msg) -> None:
+        """Ground truth from HIL_STATE_QUATERNION (jMAVSim, Gazebo): cm-level position."""
+        if not hasattr(self, "_origin"):
+            self._origin = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+        lat0, lon0, alt0 = self._origin
+        r = 6_371_000.0
+        n = math.radians(msg.lat * 1e-7 - lat0) * r
+        e = math.radians(msg.lon * 1e-7 - lon0) * r * math.cos(math.radians(lat0))
+        d = -(msg.alt * 1e-3 - alt0)
+        self.stats.truth += 1
+        self.core.on_truth(t, (n, e, d), (msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01), (0.0, 0.0, 0.0),
+                           tuple(msg.attitude_quaternion), (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
+
+    def _hil_sensor(self, msg) -> bytes | None:
+        if msg.id != 0:
+            self.stats.nonprimary_imu += 1
+            return None
+        t = int(msg.time_usec)
+        if self.time_us is not None and t <= self.time_us:
+            self.stats.out_of_order += 1  # the clock never runs backwards; answer, but do not step
+            return self._actuators(t, self._last_out)
+        self.time_us = t
+        core = self.core
+        f = msg.fields_updated
+        if f & (GROUP_ACCEL | GROUP_GYRO) == GROUP_ACCEL | GROUP_GYRO:
+            core.on_imu(t, (msg.xacc, msg.yacc, msg.zacc), (msg.xgyro, msg.ygyro, msg.zgyro))
+        if f & GROUP_MAG == GROUP_MAG:
+            core.on_mag(t, (msg.xmag, msg.ymag, msg.zmag))
+        if f & GROUP_BARO == GROUP_BARO:
+            core.on_baro(t, msg.abs_pressure)
+        self.stats.sensor_samples += 1
+        if self.before_step is not None:
+            self.before_step(t)
+        out = core.step(t)
+        self._last_out = out
+        if self.on_step is not None:
+            self.on_step(t, out)
+        return self._actuators(t, out)
+
+    def _actuators(self, t: int, out: ActuatorOutputs) -> bytes:
+        controls = [0.0] * 16
+        for ch, u in zip(ROTOR_CHANNELS, out.rotor_cmd):
+            controls[ch] = u
+        for ch, tau in zip(JOINT_CHANNELS, out.joint_tau_nm):
+            controls[ch] = max(-1.0, min(1.0, tau / self.tau_max_nm))
+        self.stats.actuator_replies += 1
+        return self.codec.pack(mavlink.MAVLink_hil_actuator_controls_message(
+            time_usec=t, controls=controls, mode=MODE_FLAG_CUSTOM | (MODE_FLAG_ARMED if out.armed else 0),
+            flags=FLAG_LOCKSTEP))

@@ -1,0 +1,216 @@
+"""The project's MAVLink dialect (``aerial_manipulation.xml``, which includes common.xml) and a sans-IO codec.
+
+``mavlink`` is the pymavlink module mavgen generates from the XML at build time (``pip install -e .`` or a wheel
+build runs ``mavlink_dialect/generate.py`` from the hatch build hook; the file is not committed). It holds every
+common.xml message plus ARM_JOINT_STATE (45000), END_EFFECTOR_STATE (45001), SET_END_EFFECTOR_POSITION_TARGET
+(45002), SIM_GROUND_TRUTH (45003) and MAV_CMD_NAV_END_EFFECTOR_WAYPOINT (45080).
+
+``STANDALONE_XML`` is the self-contained copy (no ``<include>``) to give MAVSDK's
+``MavlinkDirect.load_custom_xml()``.
+"""
+
+from __future__ import annotations
+
+import os
+
+# Before anything imports pymavlink: mavutil picks MAVLink 1 or 2 dialect modules when it is imported.
+os.environ["MAVLINK20"] = "1"
+
+import importlib  # noqa: E402
+import re  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+DIALECT_NAME = "aerial_manipulation"
+DIALECT_XML = Path(__file__).resolve().parent / f"{DIALECT_NAME}.xml"
+STANDALONE_XML = Path(__file__).resolve().parent / f"{DIALECT_NAME}_standalone.xml"
+
+_HINT = "run `make setup` (pip install -e .) to generate the MAVLink dialect"
+
+try:
+    mavlink = importlib.import_module(f"{__name__}.{DIALECT_NAME}")
+except ModuleNotFoundError as _exc:
+    if _exc.name != f"{__name__}.{DIALECT_NAME}":
+        raise
+    _missing: ModuleNotFoundError | None = _exc
+else:
+    _missing = None
+
+__all__ = ["DIALECT_NAME", "DIALECT_XML", "STANDALONE_XML", "Codec", "mavlink", "register_with_mavutil"]
+
+
+def __getattr__(name: str) -> Any:
+    # Reached only when the generated module is missing (otherwise `mavlink` is a plain attribute). The package
+    # itself still imports, so that `python -m mavlink_dialect.generate` can create the module.
+    if name == "mavlink":
+        raise ImportError(f"mavlink_dialect.{DIALECT_NAME} is missing: {_HINT}") from _missing
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _dialect() -> Any:
+    if _missing is not None:
+        raise ImportError(f"mavlink_dialect.{DIALECT_NAME} is missing: {_HINT}") from _missing
+    return mavlink
+
+
+def register_with_mavutil() -> None:
+    """Make ``mavutil.mavlink_connection(..., dialect="aerial_manipulation")`` (and ``set_dialect``) use ``mavlink``.
+
+    mavutil imports ``pymavlink.dialects.v20.<name>`` and then reads that attribute, so both the ``sys.modules``
+    entry and the package attribute are set.
+    """
+    module = _dialect()
+    import pymavlink.dialects.v20 as v20
+
+    sys.modules[f"pymavlink.dialects.v20.{DIALECT_NAME}"] = module
+    setattr(v20, DIALECT_NAME, module)
+
+
+_MAGIC = re.compile(b"[\xfd\xfe]")
+_MAGIC_V2 = 0xFD
+_MAGIC_V1 = 0xFE
+_IFLAG_SIGNED = 0x01
+_SIGNATURE_LEN = 13
+
+
+class Codec:
+    """pymavlink's generated MAVLink object used without a file: pack messages to bytes, parse bytes to messages.
+
+    ``pack`` frames with MAVLink 2 (trailing zero bytes of the payload truncated, as pymavlink does) and advances
+    the sequence number. ``parse`` is streaming: a partial frame is kept until the next call. It returns only
+    messages whose CRC (with CRC_EXTRA) checked; it never raises.
+
+    Resynchronisation differs from pymavlink's own ``parse_buffer`` (even with ``robust_parsing``): pymavlink
+    drops a rejected frame's whole claimed length, so a truncated frame, a bad-CRC frame or a stray 0xFD in
+    garbage swallows the valid frames that follow it, and it returns frames with an id outside the dialect as
+    ``MAVLink_unknown`` without any CRC check. Here a rejected candidate frame costs one byte: the scan resumes at
+    the next magic byte (0xFD/0xFE) after its start, so the next valid frame always decodes. Frames the dialect
+    cannot check (unknown message id, unknown incompatibility flags) are rejected the same way.
+
+    ``bad_frames`` counts the stretches of discarded bytes (garbage, bad-CRC and truncated frames; one stretch
+    ends at the next good frame), ``stats()["bad_bytes"]`` their bytes. A stray magic byte near the end of the
+    buffer is held until enough bytes arrive to disprove it (at most 280), which delays the frames behind it;
+    pass ``final=True`` when the bytes end a datagram (UDP: no frame continues into the next one) to settle it
+    at once.
+    """
+
+    def __init__(self, system_id: int, component_id: int) -> None:
+        module = _dialect()
+        self.mav = module.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self._unknown_type = module.MAVLink_unknown
+        self._buf = bytearray()
+        self._in_bad_run = False
+        self.bad_frames = 0
+        self.bad_bytes = 0
+        self.unknown_ids = 0
+        self.packets_sent = 0
+        self.bytes_sent = 0
+        self.packets_received = 0
+        self.bytes_received = 0
+
+    @property
+    def system_id(self) -> int:
+        return self.mav.srcSystem
+
+    @property
+    def component_id(self) -> int:
+        return self.mav.srcComponent
+
+    def pack(self, msg: Any) -> bytes:
+        """One MAVLink 2 frame of ``msg`` (a generated ``MAVLink_*_message``) from this system/component."""
+        data = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.packets_sent += 1
+        self.bytes_sent += len(data)
+        return data
+
+    def parse(self, data: bytes, final: bool = False) -> list:
+        """Decoded messages completed by ``data``, in order; partial frames wait for the next call.
+
+        ``final=True``: no frame continues past ``data`` (end of a datagram), so an incomplete frame at the end is
+        discarded (as bad) rather than kept.
+        """
+        buf = self._buf
+        buf += data
+        self.bytes_received += len(data)
+        out: list = []
+        pos = 0
+        end = len(buf)
+        while pos < end:
+            magic = buf[pos]
+            if magic != _MAGIC_V2 and magic != _MAGIC_V1:
+                found = _MAGIC.search(buf, pos)
+                nxt = found.start() if found is not None else end
+                self._discard(nxt - pos)
+                pos = nxt
+                continue
+            if magic == _MAGIC_V2:
+                if end - pos < 3:  # magic, length, incompat_flags
+                    if final:
+                        self._discard(1)
+                        pos += 1
+                        continue
+                    break
+                flags = buf[pos + 2]
+                if flags & ~_IFLAG_SIGNED:
+                    self._discard(1)
+                    pos += 1
+                    continue
+                size = 10 + buf[pos + 1] + 2 + (_SIGNATURE_LEN if flags & _IFLAG_SIGNED else 0)
+            else:
+                if end - pos < 2:
+                    if final:
+                        self._discard(1)
+                        pos += 1
+                        continue
+                    break
+                size = 6 + buf[pos + 1] + 2
+            if end - pos < size:
+                if final:
+                    self._discard(1)
+                    pos += 1
+                    continue
+                break
+            msg = self._decode(buf[pos : pos + size])
+            if msg is None:
+                self._discard(1)
+                pos += 1
+                continue
+            self._in_bad_run = False
+            self.packets_received += 1
+            out.append(msg)
+            pos += size
+        del buf[:pos]
+        return out
+
+    def _decode(self, frame: bytearray) -> Any:
+        try:
+            msg = self.mav.decode(frame)
+        except Exception:  # MAVError (CRC, length, signature) or anything a hostile frame provokes
+            return None
+        if isinstance(msg, self._unknown_type):  # no CRC_EXTRA for it: cannot be checked
+            self.unknown_ids += 1
+            return None
+        return msg
+
+    def _discard(self, count: int) -> None:
+        if count <= 0:
+            return
+        if not self._in_bad_run:
+            self._in_bad_run = True
+            self.bad_frames += 1
+        self.bad_bytes += count
+
+    def stats(self) -> dict:
+        return {
+            "packets_sent": self.packets_sent,
+            "bytes_sent": self.bytes_sent,
+            "packets_received": self.packets_received,
+            "bytes_received": self.bytes_received,
+            "bad_frames": self.bad_frames,
+            "bad_bytes": self.bad_bytes,
+            "unknown_ids": self.unknown_ids,
+            "pending_bytes": len(self._buf),
+        }

@@ -1,0 +1,236 @@
+"""The plant's end of the PX4 simulator MAVLink API, sans-IO.
+
+`PlantLink.sample_bytes(sample)` encodes one sensor step; `PlantLink.receive(data)` decodes what
+the flight stack sent and returns its actuator commands. No sockets and no clocks here: the
+server (`sitl/server.py`) moves the bytes and owns the lockstep waiting.
+
+Per sensor step the plant sends, in this order (so a flight stack has every reading of the step
+when HIL_SENSOR, the clock, arrives):
+  ODOMETRY (motion capture, 100 Hz; MAV_ESTIMATOR_TYPE_MOCAP, NED / body FRD)
+  HIL_GPS (10 Hz; degE7, mm AMSL, cm/s NED, eph/epv as accuracy in cm as PX4 reads them)
+  ARM_JOINT_STATE (dialect, encoder readings)
+  HIL_STATE_QUATERNION / SIM_GROUND_TRUTH (only at the intervals a SET_MESSAGE_INTERVAL asked for)
+  HIL_SENSOR (id 0, time_usec = the clock; `fields_updated` sets whole groups: accel and gyro
+  every step, mag when sampled, baro as bits 9 + 11 + 12 together)
+
+Actuators (HIL_ACTUATOR_CONTROLS): controls[0..3] rotors 0..1 in PX4 quad-X order, controls[4..5]
+arm joint torques normalised to the servo limit (-1..1); `mode` bit 128 = armed (disarmed: all
+outputs zero, as Gazebo's disarmed zero position); `flags` bit 0 = lockstep.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+from mavlink_dialect import Codec, mavlink
+
+from sitl.plant import PlantSample
+from sitl.sensors import ned_to_lat_lon
+
+# The contract with the flight stack (tests/contract checks the autopilot agrees).
+ROTOR_CHANNELS = (0, 1, 2, 3)
+JOINT_CHANNELS = (4, 5)
+MODE_FLAG_ARMED = 128
+FLAG_LOCKSTEP = 1
+HIL_TIME_ORIGIN_US = 1_000_000  # plant time 0 is sent as 1 s: PX4 treats time 0 as invalid
+SIM_COMPONENT_ID = 200  # Gazebo's simulator component
+
+FIELDS_ACCEL = 0b111
+FIELDS_GYRO = 0b111 << 3
+FIELDS_MAG = 0b111 << 6
+FIELDS_BARO = (1 << 9) | (1 << 11) | (1 << 12)  # abs pressure, pressure alt, temperature
+
+G_M_S2 = 9.80665
+_NAN4 = [math.nan] * 4
+
+
+class ActuatorCommand(NamedTuple):
+    time_usec: int
+    rotor_cmd: tuple[float, float, float, float]
+    joint_tau_nm: tuple[float, float]
+    armed: bool
+    lockstep: bool
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    return lo if not (x >= lo) else (hi if x > hi else x)  # NaN -> lo
+
+
+def decode_actuators(msg, servo_torque_max_nm: float) -> ActuatorCommand:
+    c = msg.controls
+    armed = bool(msg.mode & MODE_FLAG_ARMED)
+    if armed:
+        rotors = tuple(_clamp(float(c[i]), 0.0, 1.0) for i in ROTOR_CHANNELS)
+        tau = tuple(_clamp(float(c[i]), -1.0, 1.0) * servo_torque_max_nm if c[i] == c[i] else 0.0
+                    for i in JOINT_CHANNELS)
+    else:
+        rotors, tau = (0.0, 0.0, 0.0, 0.0), (0.0, 0.0)
+    return ActuatorCommand(int(msg.time_usec), rotors, tau, armed, bool(msg.flags & FLAG_LOCKSTEP))
+
+
+@dataclass
+class LinkStats:
+    actuator_msgs: int = 0
+    stale_actuator_msgs: int = 0
+    heartbeats: int = 0
+    commands: int = 0
+    ignored_msgs: int = 0
+
+
+@dataclass
+class PlantLink:
+    servo_torque_max_nm: float
+    step_us: int
+    gps_epoch_us: int = 0  # UTC epoch at plant time 0, for HIL_GPS.time_usec
+    home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)  # lat, lon deg, alt m AMSL
+    stats: LinkStats = field(default_factory=LinkStats)
+
+    def __post_init__(self) -> None:
+        self.bad_frames_before = 0
+        self.codec = Codec(1, SIM_COMPONENT_ID)
+        self.new_connection()
+
+    @property
+    def bad_frames(self) -> int:
+        """Garbage, truncated or corrupt frames skipped, over every connection."""
+        return self.bad_frames_before + self.codec.bad_frames
+
+    def new_connection(self) -> None:
+        """A fresh client: forget its requests, its partial frames and whether it ever answered."""
+        self.bad_frames_before += self.codec.bad_frames
+        self.codec = Codec(1, SIM_COMPONENT_ID)
+        self.intervals_us: dict[int, int] = {}
+        self.got_first_actuator = False
+        self.last_sample_time_usec = 0
+        self.client_sysid: int | None = None
+        self._outbox: list[bytes] = []
+        self._tick = 0
+
+    # -- outgoing -----------------------------------------------------------------------------
+    def _due(self, msg_id: int) -> bool:
+        iv = self.intervals_us.get(msg_id)
+        if iv is None or iv < 0:
+            return False
+        every = max(1, round(iv / self.step_us)) if iv > 0 else 1
+        return self._tick % every == 0
+
+    def sample_bytes(self, s: PlantSample) -> bytes:
+        t = s.time_us + HIL_TIME_ORIGIN_US
+        pack = self.codec.pack
+        out = []
+        if s.mocap is not None:
+            p, q = s.mocap.pos_ned_m, s.mocap.q_wxyz
+            cov = [0.0] * 21
+            cov[0] = cov[6] = cov[11] = 1e-6
+            cov[15] = cov[18] = cov[20] = 7.6e-5
+            out.append(pack(mavlink.MAVLink_odometry_message(
+                time_usec=t, frame_id=mavlink.MAV_FRAME_LOCAL_NED, child_frame_id=mavlink.MAV_FRAME_BODY_FRD,
+                x=p[0], y=p[1], z=p[2], q=list(q), vx=math.nan, vy=math.nan, vz=math.nan,
+                rollspeed=math.nan, pitchspeed=math.nan, yawspeed=math.nan, pose_covariance=cov,
+                velocity_covariance=[math.nan] + [0.0] * 20, reset_counter=0,
+                estimator_type=mavlink.MAV_ESTIMATOR_TYPE_MOCAP, quality=100)))
+        if s.gps is not None:
+            g = s.gps
+            vn, ve, vd = g.vel_ned_m_s
+            speed = math.hypot(vn, ve)
+            cog = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000 if speed > 0.05 else 65535
+            out.append(pack(mavlink.MAVLink_hil_gps_message(
+                time_usec=self.gps_epoch_us + s.time_us, fix_type=g.fix_type,
+                lat=int(round(g.lat_deg * 1e7)), lon=int(round(g.lon_deg * 1e7)), alt=int(round(g.alt_msl_m * 1000)),
+                eph=int(round(g.eph_m * 100)), epv=int(round(g.epv_m * 100)), vel=int(round(speed * 100)),
+                vn=int(round(vn * 100)), ve=int(round(ve * 100)), vd=int(round(vd * 100)), cog=cog,
+                satellites_visible=g.satellites, id=0, yaw=0)))
+        if s.joints is not None:
+            j = s.joints
+            out.append(pack(mavlink.MAVLink_arm_joint_state_message(
+                time_usec=t, joint_count=2, position=[*j.q_rad, math.nan, math.nan],
+                velocity=[*j.qdot_rad_s, math.nan, math.nan], effort=_NAN4)))
+        tr = s.truth
+        if self._due(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION):
+            out.append(pack(self._hil_state_quaternion(t, tr)))
+        if self._due(mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH):
+            out.append(pack(mavlink.MAVLink_sim_ground_truth_message(
+                time_usec=t, position=list(tr.pos_ned_m), velocity=list(tr.vel_ned_m_s),
+                acceleration=list(tr.accel_ned_m_s2), q=list(tr.q_wxyz), angular_velocity=list(tr.omega_frd_rad_s),
+                joint_position=[*tr.q_rad, math.nan, math.nan], joint_velocity=[*tr.qdot_rad_s, math.nan, math.nan])))
+        imu = s.imu
+        fields = FIELDS_ACCEL | FIELDS_GYRO
+        mag = (0.0, 0.0, 0.0)
+        pressure = pressure_alt = temperature = 0.0
+        if s.mag is not None:
+            fields |= FIELDS_MAG
+            mag = s.mag.mag_frd_gauss
+        if s.baro is not None:
+            fields |= FIELDS_BARO
+            pressure, temperature, pressure_alt = s.baro.pressure_hpa, s.baro.temperature_degc, s.baro.pressure_alt_m
+        a, w = imu.accel_frd_m_s2, imu.gyro_frd_rad_s
+        out.append(pack(mavlink.MAVLink_hil_sensor_message(
+            time_usec=t, xacc=a[0], yacc=a[1], zacc=a[2], xgyro=w[0], ygyro=w[1], zgyro=w[2],
+            xmag=mag[0], ymag=mag[1], zmag=mag[2], abs_pressure=pressure, diff_pressure=0.0,
+            pressure_alt=pressure_alt, temperature=temperature, fields_updated=fields, id=0)))
+        self.last_sample_time_usec = t
+        self._tick += 1
+        return b"".join(out)
+
+    def _hil_state_quaternion(self, t: int, tr):
+        lat, lon = ned_to_lat_lon(tr.pos_ned_m[0], tr.pos_ned_m[1], self.home[0], self.home[1])
+        w, x, y, z = tr.q_wxyz
+        ax, ay, az = tr.accel_ned_m_s2
+        az -= G_M_S2  # specific force in NED, then into FRD: R^T (a - g)
+        fx = (1 - 2 * (y * y + z * z)) * ax + 2 * (x * y + w * z) * ay + 2 * (x * z - w * y) * az
+        fy = 2 * (x * y - w * z) * ax + (1 - 2 * (x * x + z * z)) * ay + 2 * (y * z + w * x) * az
+        fz = 2 * (x * z + w * y) * ax + 2 * (y * z - w * x) * ay + (1 - 2 * (x * x + y * y)) * az
+        v = tr.vel_ned_m_s
+        speed = int(round(math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) * 100))
+        mg = 1000.0 / G_M_S2
+        return mavlink.MAVLink_hil_state_quaternion_message(
+            time_usec=t, attitude_quaternion=list(tr.q_wxyz), rollspeed=tr.omega_frd_rad_s[0],
+            pitchspeed=tr.omega_frd_rad_s[1], yawspeed=tr.omega_frd_rad_s[2],
+            lat=int(round(lat * 1e7)), lon=int(round(lon * 1e7)), alt=int(round((self.home[2] - tr.pos_ned_m[2]) * 1000)),
+            vx=int(round(v[0] * 100)), vy=int(round(v[1] * 100)), vz=int(round(v[2] * 100)),
+            ind_airspeed=speed, true_airspeed=speed,
+            xacc=int(round(fx * mg)), yacc=int(round(fy * mg)), zacc=int(round(fz * mg)))
+
+    def take_outbox(self) -> bytes:
+        data, self._outbox = b"".join(self._outbox), []
+        return data
+
+    # -- incoming -----------------------------------------------------------------------------
+    def receive(self, data: bytes) -> list[ActuatorCommand]:
+        """Decode bytes from the flight stack; returns its actuator commands in arrival order.
+        Command acknowledgements wait in the outbox (`take_outbox`)."""
+        cmds = []
+        for msg in self.codec.parse(data):
+            mid = msg.get_msgId()
+            if mid == mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
+                cmd = decode_actuators(msg, self.servo_torque_max_nm)
+                self.stats.actuator_msgs += 1
+                if cmd.time_usec != self.last_sample_time_usec:
+                    self.stats.stale_actuator_msgs += 1
+                self.got_first_actuator = True
+                cmds.append(cmd)
+            elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+                self.stats.heartbeats += 1
+                self.client_sysid = msg.get_srcSystem()
+            elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
+                self.stats.commands += 1
+                self._handle_command(msg)
+            else:
+                self.stats.ignored_msgs += 1
+        return cmds
+
+    def _handle_command(self, msg) -> None:
+        result = mavlink.MAV_RESULT_UNSUPPORTED
+        if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            msg_id, interval = msg.param1, msg.param2
+            if msg_id in (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH) \
+                    and interval == interval:
+                self.intervals_us[int(msg_id)] = int(interval)
+                result = mavlink.MAV_RESULT_ACCEPTED
+            else:
+                result = mavlink.MAV_RESULT_DENIED
+        self._outbox.append(self.codec.pack(mavlink.MAVLink_command_ack_message(
+            command=msg.command, result=result, target_system=msg.get_srcSystem(),
+            target_component=msg.get_srcComponent())))

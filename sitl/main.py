@@ -1,0 +1,121 @@
+"""`amv-plant`: the MuJoCo plant as a PX4 simulator (TCP 4560 + instance).
+
+    amv-plant [--instance I] [--speed-factor F | --lockstep-max] [--scenario FILE] [--viewer]
+              [--seed N] [--duration S] [--record FILE] [--wait-first-actuator]
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from clitools import fail, run_app
+from sitl.model.presets import PRESETS
+from sitl.plant import KEYFRAMES, Plant
+from sitl.scenario import PlantScenario, ScenarioError, load_plant_scenario
+from sitl.sensors import SensorConfig
+from sitl.server import PlantServer, PortBusy, ServerConfig
+
+app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+
+
+def log(msg: str) -> None:
+    print(msg, flush=True)
+
+
+def home_from_env(cfg: SensorConfig) -> SensorConfig:
+    """PX4_HOME_LAT/LON/ALT, as Gazebo and jMAVSim honour them."""
+    from dataclasses import replace
+
+    vals = {}
+    for var, key in (("PX4_HOME_LAT", "home_lat_deg"), ("PX4_HOME_LON", "home_lon_deg"), ("PX4_HOME_ALT", "home_alt_m")):
+        if var in os.environ:
+            try:
+                vals[key] = float(os.environ[var])
+            except ValueError:
+                fail(f"{var}={os.environ[var]!r} is not a number")
+    return replace(cfg, **vals)
+
+
+@app.command()
+def main_command(
+    instance: Annotated[int, typer.Option(help="Vehicle instance: TCP port 4560 + I.")] = 0,
+    speed_factor: Annotated[float, typer.Option(help="Sim time per wall time (1 = real time).")] = 1.0,
+    lockstep_max: Annotated[bool, typer.Option("--lockstep-max", help="Run as fast as the flight stack answers.")] = False,
+    scenario: Annotated[Path | None, typer.Option(help="Scenario TOML: vehicle, sensors, disturbances.")] = None,
+    preset: Annotated[str | None, typer.Option(help="Vehicle preset (without a scenario): paper | realistic.")] = None,
+    keyframe: Annotated[str | None, typer.Option(help="Initial keyframe: hover | ground.")] = None,
+    viewer: Annotated[bool, typer.Option("--viewer", help="MuJoCo window (headless if there is no display).")] = False,
+    seed: Annotated[int | None, typer.Option(help="Sensor-noise seed.")] = None,
+    duration: Annotated[float | None, typer.Option(help="Stop after S s of flight (from the first reply).")] = None,
+    record: Annotated[Path | None, typer.Option(help="Write the plant's flight record (.npy) at exit.")] = None,
+    wait_first_actuator: Annotated[bool, typer.Option("--wait-first-actuator",
+                                                      help="Do not step before the first reply.")] = False,
+    lockstep_timeout: Annotated[float, typer.Option(help="Wall seconds to wait for each reply.")] = 0.5,
+) -> None:
+    """The MuJoCo plant behind the PX4 simulator MAVLink API."""
+    if not (0 <= instance <= 9):
+        fail(f"--instance must be 0..9, got {instance}")
+    if lockstep_max:
+        speed_factor = 0.0
+    elif not (math.isfinite(speed_factor) and speed_factor > 0):
+        fail(f"--speed-factor must be positive, got {speed_factor}")
+    if not (math.isfinite(lockstep_timeout) and lockstep_timeout > 0):
+        fail(f"--lockstep-timeout must be positive, got {lockstep_timeout}")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        fail(f"--duration must be a positive number of seconds, got {duration}")
+    sc = PlantScenario()
+    if scenario is not None:
+        try:
+            sc = load_plant_scenario(scenario)
+        except ScenarioError as e:
+            fail(str(e))
+    preset = preset or sc.preset
+    keyframe = keyframe or sc.keyframe
+    if preset not in PRESETS:
+        fail(f"unknown vehicle preset {preset!r} (choose from {', '.join(PRESETS)})")
+    if keyframe not in KEYFRAMES:
+        fail(f"unknown keyframe {keyframe!r} (choose from {', '.join(KEYFRAMES)})")
+    seed = sc.seed if seed is None else seed
+    if seed < 0:
+        fail(f"--seed must be >= 0, got {seed}")
+    sensors = home_from_env(SensorConfig(gps_enabled=sc.gps, mocap_enabled=sc.mocap))
+    if not sc.noise:
+        sensors = sensors.without_noise()
+    plant = Plant(preset, seed=seed, sensors=sensors)
+    if sc.payload_kg:
+        plant.set_payload_mass(sc.payload_kg)
+    plant.reset(keyframe)
+    if any(sc.wind_force_ned_n):
+        plant.set_wind_force(sc.wind_force_ned_n)
+    cfg = ServerConfig(instance=instance, speed_factor=speed_factor, lockstep_timeout_s=lockstep_timeout,
+                       wait_first_actuator=wait_first_actuator, duration_s=duration, record_path=record, viewer=viewer)
+    server = PlantServer(plant, cfg, log=log)
+    try:
+        server.bind()
+    except PortBusy as e:
+        fail(e.strerror)
+    except OSError as e:
+        fail(f"cannot listen on TCP port {cfg.port}: {e.strerror or e}")
+    if viewer and not server.open_viewer():
+        log("simulator: no display found; running headless")
+    signal.signal(signal.SIGTERM, lambda *a: server.stop())
+    signal.signal(signal.SIGINT, lambda *a: server.stop())
+    pace = "lockstep-max" if speed_factor == 0 else f"speed factor {speed_factor:g}"
+    log(f"simulator: {preset} vehicle at {keyframe}, seed {seed}, {pace}")
+    server.serve()
+    log(server.summary())
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_app(app, "amv-plant", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,297 @@
+"""The plant behind TCP: the simulator end of the PX4 simulator MAVLink API.
+
+The plant listens on TCP 4560 + instance and serves one flight stack at a time. Per sensor step:
+send the readings, wait for the HIL_ACTUATOR_CONTROLS that answers them, apply, integrate.
+
+- Before the first actuator message the plant freewheels (PX4 boots on the sensor stream before it
+  answers): it waits for no reply and holds its initial commands (the trim, at the `hover`
+  keyframe). With `wait_first_actuator` it instead waits for the first reply before it steps at
+  all, so an autopilot started with the plant begins at plant time 0 (reproducible runs).
+- After that every step waits for the reply, up to `lockstep_timeout_s` of wall time; a miss is
+  counted and the step proceeds with the last commands, so a stalled client never deadlocks it.
+- Pacing: `speed_factor` 1.0 keeps sim time on the wall clock, F > 1 runs F times faster, 0 runs
+  as fast as the flight stack answers (lockstep-max).
+- When the client disconnects the vehicle's state is kept and the plant waits for a new one.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import selectors
+import socket
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from sitl.hil import HIL_TIME_ORIGIN_US, PlantLink
+from sitl.plant import Plant
+from sitl.recording import PLANT_COLUMNS, plant_row
+
+BASE_PORT = 4560
+
+
+class PortBusy(OSError):
+    pass
+
+
+@dataclass
+class ServerConfig:
+    instance: int = 0
+    host: str = "0.0.0.0"
+    speed_factor: float = 1.0  # 0 = as fast as the client answers
+    lockstep_timeout_s: float = 0.5
+    wait_first_actuator: bool = False
+    duration_s: float | None = None  # stop after this much flight time (from the first reply)
+    record_path: Path | None = None
+    log_hz: float = 100.0
+    viewer: bool = False
+
+    @property
+    def port(self) -> int:
+        return BASE_PORT + self.instance
+
+
+@dataclass
+class ServerStats:
+    steps: int = 0
+    connections: int = 0
+    lockstep_misses: int = 0
+    freewheel_steps: int = 0
+    disconnects: int = 0
+    max_reply_wait_s: float = 0.0
+    reply_waits_s: list[float] = field(default_factory=list)
+
+
+def sleep_until(deadline: float) -> None:
+    """Sleep to a perf_counter deadline: coarse sleep, then a short spin for sub-ms accuracy."""
+    while True:
+        left = deadline - time.perf_counter()
+        if left <= 0:
+            return
+        if left > 0.0015:
+            time.sleep(left - 0.001)
+
+
+class PlantServer:
+    def __init__(self, plant: Plant, cfg: ServerConfig, log: Callable[[str], None] = print):
+        self.plant = plant
+        self.cfg = cfg
+        self.log = log
+        self.stats = ServerStats()
+        self.link = PlantLink(plant.servo_torque_max_nm, plant.step_us, gps_epoch_us=int(time.time() * 1e6),
+                              home=(plant.sensor_config.home_lat_deg, plant.sensor_config.home_lon_deg,
+                                    plant.sensor_config.home_alt_m))
+        self.held_rotor = tuple(plant.data.ctrl[:4].tolist())
+        self.held_tau = tuple(plant.data.ctrl[4:6].tolist())
+        self._stop = False
+        self._flight_start_us: int | None = None
+        self._log_period_us = int(round(1e6 / cfg.log_hz))
+        self._rows: list[list[float]] = []
+        self._viewer = None
+        self._sock: socket.socket | None = None
+
+    # -- setup --------------------------------------------------------------------------------
+    def bind(self) -> None:
+        s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((self.cfg.host, self.cfg.port))
+        except OSError as e:
+            s.close()
+            if e.errno == errno.EADDRINUSE:
+                raise PortBusy(e.errno, f"TCP port {self.cfg.port} is busy: another simulator (instance "
+                                        f"{self.cfg.instance}) is running? Use --instance to pick another") from None
+            raise
+        s.listen(1)
+        s.setblocking(False)
+        self._sock = s
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def open_viewer(self) -> bool:
+        if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+            return False
+        import mujoco.viewer
+
+        self._viewer = mujoco.viewer.launch_passive(self.plant.model, self.plant.data)
+        return True
+
+    # -- main loop ----------------------------------------------------------------------------
+    def serve(self) -> None:
+        if self._sock is None:
+            self.bind()
+        self.log(f"simulator: waiting for a flight stack on TCP port {self.cfg.port}")
+        sel = selectors.DefaultSelector()
+        sel.register(self._sock, selectors.EVENT_READ)
+        try:
+            while not self._stop:
+                if not sel.select(timeout=0.2):
+                    continue
+                try:
+                    conn, addr = self._sock.accept()
+                except BlockingIOError:
+                    continue
+                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                self.stats.connections += 1
+                self.log(f"simulator: flight stack connected from {addr[0]}:{addr[1]}")
+                self._serve_client(conn)
+                conn.close()
+                if not self._stop:
+                    self.stats.disconnects += 1
+                    self.log("simulator: flight stack disconnected; vehicle state kept, waiting for a new connection")
+        finally:
+            sel.close()
+            self._sock.close()
+            self._close_viewer()
+            self.write_record()
+
+    def _close_viewer(self) -> None:
+        if self._viewer is not None:
+            self._viewer.close()
+            while self._viewer.is_running():
+                time.sleep(0.05)
+            self._viewer = None
+
+    def _serve_client(self, conn: socket.socket) -> None:
+        link, plant, cfg = self.link, self.plant, self.cfg
+        link.new_connection()
+        conn.setblocking(False)
+        sel = selectors.DefaultSelector()
+        sel.register(conn, selectors.EVENT_READ)
+        last_view = 0.0
+        try:
+            if cfg.wait_first_actuator and not self._await_hello(conn, sel):
+                return
+            wall0 = time.perf_counter()
+            sim0_us = plant.time_us
+            while not self._stop:
+                s = plant.sample()
+                if not self._send(conn, link.sample_bytes(s)):
+                    return
+                expected = link.last_sample_time_usec
+                lockstep = link.got_first_actuator or cfg.wait_first_actuator
+                t_wait = time.perf_counter()
+                deadline = None if (cfg.wait_first_actuator and not link.got_first_actuator) else (
+                    t_wait + cfg.lockstep_timeout_s if lockstep else t_wait)
+                matched = False
+                while True:
+                    timeout = None if deadline is None else max(0.0, deadline - time.perf_counter())
+                    if timeout is None:
+                        timeout = 0.2  # wait-first: poll so a stop request is seen
+                    events = sel.select(timeout)
+                    if events:
+                        try:
+                            data = conn.recv(65536)
+                        except (BlockingIOError, InterruptedError):
+                            data = None
+                        except OSError:
+                            return
+                        if data == b"":
+                            return
+                        if data:
+                            for cmd in link.receive(data):
+                                self.held_rotor, self.held_tau = cmd.rotor_cmd, cmd.joint_tau_nm
+                                if cmd.time_usec == expected:
+                                    matched = True
+                            out = link.take_outbox()
+                            if out and not self._send(conn, out):
+                                return
+                    if matched or self._stop:
+                        break
+                    if deadline is not None and time.perf_counter() >= deadline:
+                        break
+                if self._stop:
+                    return
+                waited = time.perf_counter() - t_wait
+                if lockstep:
+                    self.stats.max_reply_wait_s = max(self.stats.max_reply_wait_s, waited)
+                    if not matched:
+                        self.stats.lockstep_misses += 1
+                        if self.stats.lockstep_misses in (1, 10, 100) or self.stats.lockstep_misses % 1000 == 0:
+                            self.log(f"simulator: no actuator reply within {cfg.lockstep_timeout_s:.3f} s "
+                                     f"({self.stats.lockstep_misses} misses so far); stepping with the last commands")
+                else:
+                    self.stats.freewheel_steps += 1
+                if self._flight_start_us is None and link.got_first_actuator:
+                    self._flight_start_us = s.time_us
+                if self._flight_start_us is not None and cfg.record_path is not None \
+                        and s.time_us % self._log_period_us == 0:
+                    self._rows.append(plant_row(s.time_us + HIL_TIME_ORIGIN_US, s.truth))  # the clock the autopilot sees
+                if self._flight_start_us is not None and cfg.duration_s is not None and \
+                        s.time_us - self._flight_start_us >= int(round(cfg.duration_s * 1e6)):
+                    self.log(f"simulator: {cfg.duration_s:g} s of flight simulated, stopping")
+                    self._stop = True
+                    return
+                plant.apply(self.held_rotor, self.held_tau)
+                plant.advance()
+                self.stats.steps += 1
+                if self._viewer is not None:
+                    now = time.perf_counter()
+                    if now - last_view > 1 / 60:
+                        if not self._viewer.is_running():
+                            self._stop = True
+                        self._viewer.sync()
+                        last_view = now
+                pace = cfg.speed_factor if cfg.speed_factor > 0 else (0.0 if link.got_first_actuator else 1.0)
+                if pace > 0:
+                    sleep_until(wall0 + (plant.time_us - sim0_us) * 1e-6 / pace)
+        finally:
+            sel.close()
+
+    def _await_hello(self, conn: socket.socket, sel, timeout_s: float = 5.0) -> bool:
+        """Wait-first mode: read the client's opening HEARTBEAT (and the requests sent with it,
+        e.g. for ground truth) before the first sample, so that sample already honours them."""
+        link = self.link
+        heartbeats = link.stats.heartbeats
+        deadline = time.perf_counter() + timeout_s
+        while link.stats.heartbeats == heartbeats and not self._stop:
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                return True  # a client that does not say hello is served anyway
+            if sel.select(min(left, 0.2)):
+                try:
+                    data = conn.recv(65536)
+                except (BlockingIOError, InterruptedError):
+                    continue
+                except OSError:
+                    return False
+                if not data:
+                    return False
+                link.receive(data)
+                out = link.take_outbox()
+                if out and not self._send(conn, out):
+                    return False
+        return not self._stop
+
+    def _send(self, conn: socket.socket, data: bytes) -> bool:
+        view = memoryview(data)
+        while view:
+            try:
+                n = conn.send(view)
+            except (BlockingIOError, InterruptedError):
+                time.sleep(0.0005)  # the socket buffer is full: let the client drain it
+                continue
+            except OSError:
+                return False
+            view = view[n:]
+        return True
+
+    def write_record(self) -> None:
+        path = self.cfg.record_path
+        if path is None:
+            return
+        rows = np.array(self._rows, dtype=float).reshape(-1, len(PLANT_COLUMNS))
+        with open(path, "wb") as f:
+            np.save(f, rows)
+
+    def summary(self) -> str:
+        st = self.stats
+        return (f"simulator: {st.steps} steps, {st.connections} connection(s), {st.lockstep_misses} lockstep "
+                f"misses, {st.freewheel_steps} freewheel steps, {self.link.bad_frames} bad frames skipped, "
+                f"{self.link.stats.stale_actuator_msgs} stale replies")
+
