@@ -12,6 +12,7 @@ Decisions the paper leaves open (each pinned by a test in tests/autopilot/contro
 - Yaw torque is tau_z = -U_yaw: with the printed Kp = -3 this is the only reading that is
   stabilising (Kp < 0 with tau_z = +U_yaw diverges).
 - The yaw integrator is clamped (ATT_Y_I_LIM), a limit the paper does not need but a vehicle does.
+- A non-finite yaw input gives zero yaw torque and leaves the integrator unchanged.
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ class YawPid:
         self.integral = 0.0
 
     def update(self, yaw_sp_rad: float, yaw_rad: float, r_rad_s: float, dt_s: float) -> float:
+        if not (math.isfinite(yaw_sp_rad) and math.isfinite(yaw_rad) and math.isfinite(r_rad_s) and math.isfinite(dt_s)):
+            return 0.0  # no yaw torque, and the integrator keeps its last good value
         e = wrap_pi(yaw_sp_rad - yaw_rad)
         i = self.integral + e * dt_s
         lim = self.i_lim

@@ -14,8 +14,9 @@ Rank: J_gamma (6x6) has rank 5 everywhere for this planar arm. Decisions (pinned
   tolerance the zero singular value (about 1e-17) is inverted and the reference explodes.
 - The remaining 1-D null space (elbow counter-rotation with quadrotor z) gets no motion: the
   pseudo-inverse gives the minimum-norm gamma_dot.
-- Joint references are held inside the joint limits; a target the arm cannot take up is then
-  carried by the quadrotor's coordinates on the next updates.
+- Joint references are held inside the joint limits: a joint at a limit that the solution would
+  drive further out is locked (its column removed, the task re-solved), so the quadrotor's
+  coordinates carry what the arm cannot.
 """
 
 from __future__ import annotations
@@ -75,6 +76,17 @@ class Clik:
         xdot[5] = 0.0
         v = T_A(ypr_er[0], ypr_er[1]) @ (xdot + self.K * e) - J_sigma @ np.asarray(sigma_dot_b, dtype=float)
         gdot = pinv_tol(J_gamma, self.rtol) @ v
+        # A joint at its limit that the solution drives further out is locked: its column is
+        # removed and the task re-solved, so the quadrotor's coordinates take up that motion.
+        q = g[4:6]
+        for _ in range(2):
+            lock = [4 + i for i in range(2) if (q[i] <= self.q_min and gdot[4 + i] < 0.0)
+                    or (q[i] >= self.q_max and gdot[4 + i] > 0.0)]
+            if not lock:
+                break
+            J = J_gamma.copy()
+            J[:, lock] = 0.0
+            gdot = pinv_tol(J, self.rtol) @ v
         if not np.all(np.isfinite(gdot)):
             gdot = np.zeros(6)
         g = g + gdot * dt_s

@@ -15,6 +15,8 @@ Decisions (each pinned by a test):
   implicitly, taking the achieved vertical acceleration as the demanded one:
   u_z = Kp [e_z + Ki int(e_z) - Kd v_z] / (1 + Kp Kdd).
 - In x-y the attitude dynamics break that loop, so Kdd acts on the measured acceleration.
+- A non-finite input (a failed estimate, a NaN setpoint) gives a level, hover-thrust demand and
+  leaves the integrators as they were; it never reaches the tilt limit or the integrators.
 - Optional, off in the `paper` preset: velocity feed-forward of the CLIK reference rate
   (v -> v - ff v_ref); conditional integration (anti-windup): only within POS_I_WIN_M of the
   reference, and only while the reference moves slower than POS_I_VREF (so the integrators do
@@ -63,6 +65,11 @@ def _integrate(i: float, e: float, dt: float, window: float, lim: float) -> floa
     return lim if i > lim else (-lim if i < -lim else i)
 
 
+def _all_finite(*groups) -> bool:
+    isf = math.isfinite
+    return all(isf(x) for grp in groups for x in grp)
+
+
 class PositionPid:
     """Integrator state for the three axes (forward, left, up: the paper's heading axes)."""
 
@@ -78,6 +85,10 @@ class PositionPid:
     def update(self, pos_ned_m, vel_ned_m_s, acc_ned_m_s2, yaw_rad: float, roll_rad: float, pitch_rad: float,
                pos_ref_ned_m, vel_ref_ned_m_s, dt_s: float) -> AttitudeDemand:
         g = self.g
+        if not _all_finite(pos_ned_m, vel_ned_m_s, acc_ned_m_s2, pos_ref_ned_m, vel_ref_ned_m_s,
+                           (yaw_rad, roll_rad, pitch_rad, dt_s)):
+            # A non-finite input is no measurement: level at hover thrust, integrators untouched.
+            return AttitudeDemand(0.0, 0.0, min(g.mass_kg * g.gravity_m_s2, g.thrust_max_n))
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
         en = pos_ref_ned_m[0] - pos_ned_m[0]
         ee = pos_ref_ned_m[1] - pos_ned_m[1]
@@ -110,6 +121,4 @@ class PositionPid:
         cos_tilt = max(math.cos(roll_rad) * math.cos(pitch_rad), 0.5)
         thrust = g.mass_kg * (g.gravity_m_s2 + u_z) / cos_tilt
         thrust = 0.0 if not (thrust > 0.0) else min(thrust, g.thrust_max_n)
-        if not (math.isfinite(roll_sp) and math.isfinite(pitch_sp)):
-            roll_sp = pitch_sp = 0.0
         return AttitudeDemand(roll_sp, pitch_sp, thrust)

@@ -1,0 +1,225 @@
+"""`amv-sitl`: start the plant and the autopilot as two processes, like `make px4_sitl`.
+
+    amv-sitl [--instance I] [--speed-factor F | --lockstep-max] [--scenario FILE] [--viewer]
+             [--seed N] [--gains G] [--state S] [--duration S --out DIR]
+
+Prints the MAVLink endpoints, forwards Ctrl-C / SIGTERM to both processes and stops them cleanly
+(children also get SIGTERM if the launcher itself dies: no orphans). With `--duration S --out DIR`
+both stop after S simulated seconds and the launcher writes the same metrics.json,
+timeseries.csv and figures as `amv-sim`, from the two processes' records.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+from clitools import fail, run_app
+
+SIM_BASE_PORT = 4560
+app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+
+
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM when the launcher dies (Linux prctl PR_SET_PDEATHSIG)."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+def port_free(port: int) -> bool:
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        s.bind(("0.0.0.0", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def wait_listening(port: int, proc: subprocess.Popen, timeout_s: float = 20.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            return False
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return True
+        time.sleep(0.05)
+    return False
+
+
+class Children:
+    def __init__(self) -> None:
+        self.procs: list[tuple[str, subprocess.Popen]] = []
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
+        p = subprocess.Popen(argv, preexec_fn=_die_with_parent)
+        self.procs.append((name, p))
+        return p
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        for _, p in self.procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + timeout_s
+        for _, p in self.procs:
+            try:
+                p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+@app.command()
+def main_command(
+    instance: Annotated[int, typer.Option(help="Vehicle instance (ports + I, MAV_SYS_ID I + 1).")] = 0,
+    speed_factor: Annotated[float, typer.Option(help="Sim time per wall time (1 = real time).")] = 1.0,
+    lockstep_max: Annotated[bool, typer.Option("--lockstep-max", help="As fast as the autopilot answers.")] = False,
+    scenario: Annotated[str | None, typer.Option(help="Scenario TOML file or bundled name (paper).")] = None,
+    viewer: Annotated[bool, typer.Option("--viewer", help="Open the MuJoCo viewer (needs a display).")] = False,
+    seed: Annotated[int | None, typer.Option(help="Sensor-noise seed.")] = None,
+    gains: Annotated[str | None, typer.Option(help="Gain preset (without a scenario).")] = None,
+    state: Annotated[str | None, typer.Option(help="State source (without a scenario).")] = None,
+    duration: Annotated[float | None, typer.Option(help="Stop after S simulated seconds.")] = None,
+    out: Annotated[Path | None, typer.Option(help="With --duration: write metrics, time series, figures.")] = None,
+) -> None:
+    """Run plant and autopilot as two processes on the PX4 simulator MAVLink API."""
+    from sim.cli import prepare_out_dir
+    from sim.scenario import ScenarioError, load_scenario
+
+    if not (0 <= instance <= 9):
+        fail(f"--instance must be 0..9, got {instance}")
+    if not lockstep_max and not (math.isfinite(speed_factor) and speed_factor > 0):
+        fail(f"--speed-factor must be positive, got {speed_factor}")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        fail(f"--duration must be a positive number of seconds, got {duration}")
+    if out is not None and duration is None:
+        fail("--out needs --duration (the run must end to write its results)")
+    if viewer and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        fail("--viewer needs a display (DISPLAY is not set); run without --viewer, or under xvfb-run")
+    sc = None
+    if scenario is not None:
+        try:
+            sc = load_scenario(scenario)
+        except ScenarioError as e:
+            fail(str(e))
+        if duration is None and out is not None:
+            duration = sc.autopilot.duration_s
+    port = SIM_BASE_PORT + instance
+    if not port_free(port):
+        fail(f"TCP port {port} is busy: another simulator (instance {instance}) is running? "
+             f"Stop it or use --instance")
+    if out is not None:
+        out = prepare_out_dir(out)
+    py = sys.executable
+    work = Path(tempfile.mkdtemp(prefix="amv-sitl-"))
+    plant_rec, ap_rec = work / "plant.npy", work / "autopilot.npy"
+    plant_argv = [py, "-m", "sitl.main", "--instance", str(instance)]
+    plant_argv += ["--lockstep-max"] if lockstep_max else ["--speed-factor", str(speed_factor)]
+    ap_argv = [py, "-m", "autopilot.main", "--instance", str(instance)]
+    if sc is not None:
+        plant_argv += ["--scenario", str(sc.path), "--wait-first-actuator"]
+        ap_argv += ["--scenario", str(sc.path)]
+    if seed is not None:
+        plant_argv += ["--seed", str(seed)]
+    if viewer:
+        plant_argv.append("--viewer")
+    if gains is not None:
+        ap_argv += ["--gains", gains]
+    if state is not None:
+        ap_argv += ["--state", state]
+    if duration is not None:
+        plant_argv += ["--duration", repr(duration), "--record", str(plant_rec)]
+        ap_argv += ["--duration", repr(duration), "--record", str(ap_rec)]
+
+    kids = Children()
+    stopping = {"flag": False}
+
+    def on_signal(signum, frame):
+        stopping["flag"] = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    t0 = time.perf_counter()
+    rc = 0
+    try:
+        plant = kids.start("plant", plant_argv)
+        if not wait_listening(port, plant):
+            fail(f"the plant did not start listening on TCP port {port} (exit code {plant.poll()})")
+        print(f"amv-sitl: instance {instance}: simulator (plant) on TCP {port}; autopilot MAV_SYS_ID {instance + 1}; "
+              f"ground links: MAVSDK/API udp://:{14540 + instance}, GCS udp://:14550", flush=True)
+        ap = kids.start("autopilot", ap_argv)
+        while not stopping["flag"]:
+            if plant.poll() is not None and ap.poll() is not None:
+                break
+            if duration is None and (plant.poll() is not None or ap.poll() is not None):
+                break  # one died in an open-ended run: stop the other
+            time.sleep(0.05)
+        codes = {name: p.poll() for name, p in kids.procs}
+        if duration is not None and not stopping["flag"]:
+            for name, p in kids.procs:
+                try:
+                    codes[name] = p.wait(30)
+                except subprocess.TimeoutExpired:
+                    codes[name] = None
+        bad = {n: c for n, c in codes.items() if c not in (0, None)}
+        if bad and not stopping["flag"]:
+            print(f"amv-sitl: {', '.join(f'{n} exited with {c}' for n, c in bad.items())}", file=sys.stderr)
+            rc = 1
+    finally:
+        kids.stop()
+    wall = time.perf_counter() - t0
+    if stopping["flag"]:
+        print("amv-sitl: stopped", flush=True)
+        raise typer.Exit(130 if rc == 0 else rc)
+    if out is not None and rc == 0:
+        rc = write_results(plant_rec, ap_rec, out, wall, sc)
+    raise typer.Exit(rc)
+
+
+def write_results(plant_rec: Path, ap_rec: Path, out: Path, wall_s: float, sc) -> int:
+    from sim.cli import write_outputs
+    from sim.record import merge
+    from sim.runner import RunResult
+
+    try:
+        rec = merge(np.load(plant_rec), np.load(ap_rec))
+    except (OSError, ValueError) as e:
+        print(f"amv-sitl: error: the processes left no usable records ({e})", file=sys.stderr)
+        return 1
+    sat = rec["saturated"]
+    late = rec["time_s"] >= 1.0
+    sim_s = float(rec["time_s"][-1]) if len(rec["time_s"]) else 0.0
+    result = RunResult(rec, sim_s, wall_s, float(np.mean(sat)) if len(sat) else 0.0,
+                       float(np.mean(sat[late])) if late.any() else 0.0, len(sat))
+    config = {"task": "scenario" if sc else "sitl", "scenario": sc.name if sc else None,
+              "path_kind": "two processes, lockstep", "note": "saturation fractions from 100 Hz records"}
+    m = write_outputs(result, out, config, f"scenario {sc.name if sc else ''} (two processes)")
+    from sim.cli import _print_summary
+
+    _print_summary(m, out)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_app(app, "amv-sitl", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
