@@ -17,6 +17,7 @@ import os
 os.environ["MAVLINK20"] = "1"
 
 import importlib  # noqa: E402
+import struct  # noqa: E402
 import re  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -120,8 +121,14 @@ class Codec:
 
     def pack(self, msg: Any) -> bytes:
         """One MAVLink 2 frame of ``msg`` (a generated ``MAVLink_*_message``) from this system/component."""
-        data = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
+        mav = self.mav
+        payload_of = _payload_packer(type(msg)) if not mav.signing.sign_outgoing else None
+        if payload_of is not None:
+            data = _frame_v2(payload_of(msg), msg._header.msgId, msg.crc_extra, mav.seq, mav.srcSystem,
+                             mav.srcComponent)
+        else:
+            data = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
         self.packets_sent += 1
         self.bytes_sent += len(data)
         return data
@@ -186,6 +193,10 @@ class Codec:
         return out
 
     def _decode(self, frame: bytearray) -> Any:
+        if frame[0] == _MAGIC_V2 and not frame[2] & _IFLAG_SIGNED and self.mav.signing.secret_key is None:
+            fast = _fast_decode(frame)
+            if fast is not _NOT_FAST:
+                return fast
         try:
             msg = self.mav.decode(frame)
         except Exception:  # MAVError (CRC, length, signature) or anything a hostile frame provokes
@@ -214,3 +225,106 @@ class Codec:
             "unknown_ids": self.unknown_ids,
             "pending_bytes": len(self._buf),
         }
+
+
+# -- fast paths -------------------------------------------------------------------------------------
+# pymavlink's MAVLink.decode and MAVLink_message._pack are generic: they re-derive each message's
+# field layout (orders, array slices) and rebuild header objects on every call, which dominates
+# the cost of the lockstep link (thousands of frames per second each way). The fast paths below do
+# the same work with each message type's layout compiled once from the generated tables
+# (`orders`, `lengths`, `ordered_fieldnames`, `unpacker`, `crc_extra`) and build the same
+# generated message objects. Signed frames, MAVLink 1, unknown ids and messages with char arrays
+# go through pymavlink. tests/mavlink_dialect checks both paths agree, byte for byte and field for
+# field, on every message type.
+
+_NOT_FAST = object()
+_layouts: dict = {}
+_packers: dict = {}
+_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+
+
+def _crc16(body: bytes, crc_extra: int) -> int:
+    m = mavlink
+    if m.mcrf4xx is not None:
+        return m.mcrf4xx(body + bytes((crc_extra,)), 0xFFFF)
+    return m.x25crc(bytearray(body) + bytearray((crc_extra,))).crc
+
+
+def _layout(msg_id: int):
+    lay = _layouts.get(msg_id)
+    if lay is None:
+        msgtype = mavlink.mavlink_map.get(msg_id)
+        if msgtype is None or b"c" in bytes(msgtype.native_format):
+            lay = False
+        else:
+            lengths = msgtype.lengths
+            starts = [sum(lengths[:i]) for i in range(len(lengths))]
+            plan = tuple((starts[o], lengths[o]) for o in msgtype.orders)  # per constructor argument
+            lay = (msgtype, msgtype.crc_extra, msgtype.unpacker, msgtype.unpacker.size, plan,
+                   any(L != 1 for L in lengths))
+        _layouts[msg_id] = lay
+    return lay
+
+
+def _fast_decode(frame: bytearray):
+    """The generated message object for a complete unsigned MAVLink 2 frame; None for a bad CRC,
+    length or payload; _NOT_FAST to let pymavlink decide."""
+    mlen = frame[1]
+    if len(frame) != mlen + 12:
+        return None
+    msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+    lay = _layout(msg_id)
+    if not lay:
+        return _NOT_FAST
+    msgtype, crc_extra, unpacker, csize, plan, has_arrays = lay
+    crc = frame[-2] | (frame[-1] << 8)
+    if crc != _crc16(bytes(frame[1:-2]), crc_extra):
+        return None
+    payload = frame[10:-2]
+    if len(payload) < csize:
+        payload = payload + bytes(csize - len(payload))
+    elif len(payload) > csize:
+        payload = payload[:csize]
+    t = unpacker.unpack(payload)
+    if has_arrays:
+        args = [t[a] if L == 1 else list(t[a:a + L]) for a, L in plan]
+    else:
+        args = [t[a] for a, _ in plan]
+    try:
+        msg = msgtype(*args)
+    except Exception:
+        return None
+    msg._signed = False
+    msg._msgbuf = frame
+    msg._payload = frame[6:-2]
+    msg._crc = crc
+    msg._header = mavlink.MAVLink_header(msg_id, frame[2], frame[3], mlen, frame[4], frame[5], frame[6])
+    return msg
+
+
+def _payload_packer(msgtype):
+    fn = _packers.get(msgtype, _NOT_FAST)
+    if fn is _NOT_FAST:
+        fn = None
+        if b"c" not in bytes(msgtype.native_format):
+            args = []
+            for name, length in zip(msgtype.ordered_fieldnames, msgtype.lengths):
+                if length == 1:
+                    args.append(f"m.{name}")
+                else:
+                    args.extend(f"m.{name}[{i}]" for i in range(length))
+            src = f"def payload(m, _p=unpacker.pack):\n    return _p({', '.join(args)})\n"
+            ns = {"unpacker": msgtype.unpacker}
+            exec(src, ns)  # noqa: S102 - the source is built from the generated field tables only
+            fn = ns["payload"]
+        _packers[msgtype] = fn
+    return fn
+
+
+def _frame_v2(payload: bytes, msg_id: int, crc_extra: int, seq: int, sysid: int, compid: int) -> bytes:
+    n = len(payload)
+    while n > 1 and payload[n - 1] == 0:  # MAVLink 2 drops trailing zero bytes of the payload
+        n -= 1
+    body = _HEADER.pack(253, n, 0, 0, seq, sysid, compid, msg_id & 0xFFFF, msg_id >> 16)[1:] + payload[:n]
+    return b"\xfd" + body + _CRC.pack(_crc16(body, crc_extra))
