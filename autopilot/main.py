@@ -155,6 +155,8 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
             if ep is None:
                 break
             log(f"simulator connected on {uri}")
+            if hasattr(ep, "spin_s"):
+                ep.spin_s = 0.0003  # the next sample follows a reply within ~0.1 ms in lockstep
             link = SimLink(core, system_id=instance + 1, component_id=1, on_step=recorder, before_step=before_step)
             ep.send(link.connected())
             done = False

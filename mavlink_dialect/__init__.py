@@ -101,6 +101,9 @@ class Codec:
         self.mav = module.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self._unknown_type = module.MAVLink_unknown
+        # Message ids the owner never reads: their frames are CRC-checked and skipped, not decoded.
+        self.ignore_ids: frozenset[int] = frozenset()
+        self.ignored = 0
         self._buf = bytearray()
         self._in_bad_run = False
         self.bad_frames = 0
@@ -180,6 +183,13 @@ class Codec:
                     pos += 1
                     continue
                 break
+            if magic == _MAGIC_V2 and self.ignore_ids:
+                mid = buf[pos + 7] | (buf[pos + 8] << 8) | (buf[pos + 9] << 16)
+                if mid in self.ignore_ids and self._checks(buf, pos, size, mid):
+                    self._in_bad_run = False
+                    self.ignored += 1
+                    pos += size
+                    continue
             msg = self._decode(buf[pos : pos + size])
             if msg is None:
                 self._discard(1)
@@ -191,6 +201,14 @@ class Codec:
             pos += size
         del buf[:pos]
         return out
+
+    def _checks(self, buf: bytearray, pos: int, size: int, msg_id: int) -> bool:
+        """CRC of an unsigned MAVLink 2 frame of a known id, without decoding it."""
+        lay = _layout(msg_id)
+        if not lay or buf[pos + 2] & _IFLAG_SIGNED:
+            return False
+        crc = buf[pos + size - 2] | (buf[pos + size - 1] << 8)
+        return crc == _crc16(bytes(buf[pos + 1 : pos + size - 2]), lay[1])
 
     def _decode(self, frame: bytearray) -> Any:
         if frame[0] == _MAGIC_V2 and not frame[2] & _IFLAG_SIGNED and self.mav.signing.secret_key is None:
@@ -223,6 +241,7 @@ class Codec:
             "bad_frames": self.bad_frames,
             "bad_bytes": self.bad_bytes,
             "unknown_ids": self.unknown_ids,
+            "ignored": self.ignored,
             "pending_bytes": len(self._buf),
         }
 

@@ -44,6 +44,7 @@ class ServerConfig:
     host: str = "0.0.0.0"
     speed_factor: float = 1.0  # 0 = as fast as the client answers
     lockstep_timeout_s: float = 0.5
+    spin_s: float = 0.001  # poll for the reply this long before sleeping (wake-ups cost ~35 us here)
     wait_first_actuator: bool = False
     duration_s: float | None = None  # stop after this much flight time (from the first reply)
     record_path: Path | None = None
@@ -89,6 +90,7 @@ class PlantServer:
         self.held_tau = tuple(plant.data.ctrl[4:6].tolist())
         self._stop = False
         self._flight_start_us: int | None = None
+        self._flight_start_wall = 0.0
         self._log_period_us = int(round(1e6 / cfg.log_hz))
         self._rows: list[list[float]] = []
         self._viewer = None
@@ -179,12 +181,13 @@ class PlantServer:
                 deadline = None if (cfg.wait_first_actuator and not link.got_first_actuator) else (
                     t_wait + cfg.lockstep_timeout_s if lockstep else t_wait)
                 matched = False
+                spin_until = t_wait + cfg.spin_s if lockstep else t_wait
                 while True:
                     timeout = None if deadline is None else max(0.0, deadline - time.perf_counter())
                     if timeout is None:
                         timeout = 0.2  # wait-first: poll so a stop request is seen
-                    events = sel.select(timeout)
-                    if events:
+                    spinning = time.perf_counter() < spin_until
+                    if spinning or sel.select(timeout):
                         try:
                             data = conn.recv(65536)
                         except (BlockingIOError, InterruptedError):
@@ -219,6 +222,7 @@ class PlantServer:
                     self.stats.freewheel_steps += 1
                 if self._flight_start_us is None and link.got_first_actuator:
                     self._flight_start_us = s.time_us
+                    self._flight_start_wall = time.perf_counter()
                 if self._flight_start_us is not None and cfg.record_path is not None \
                         and s.time_us % self._log_period_us == 0:
                     self._rows.append(plant_row(s.time_us + HIL_TIME_ORIGIN_US, s.truth))  # the clock the autopilot sees
@@ -289,9 +293,17 @@ class PlantServer:
         with open(path, "wb") as f:
             np.save(f, rows)
 
+    def flight_rtf(self) -> float | None:
+        """Simulated over wall time since the first actuator reply (the lockstep part of the run)."""
+        if self._flight_start_us is None:
+            return None
+        wall = time.perf_counter() - self._flight_start_wall
+        return (self.plant.time_us - self._flight_start_us) * 1e-6 / wall if wall > 0 else None
+
     def summary(self) -> str:
         st = self.stats
-        return (f"simulator: {st.steps} steps, {st.connections} connection(s), {st.lockstep_misses} lockstep "
+        rtf = self.flight_rtf()
+        return (f"simulator: {'%.1fx real time in flight, ' % rtf if rtf else ''}{st.steps} steps, {st.connections} connection(s), {st.lockstep_misses} lockstep "
                 f"misses, {st.freewheel_steps} freewheel steps, {self.link.bad_frames} bad frames skipped, "
                 f"{self.link.stats.stale_actuator_msgs} stale replies")
 

@@ -71,10 +71,14 @@ class Endpoint:
 
 
 class SocketEndpoint(Endpoint):
-    def __init__(self, sock: socket.socket, peer=None, stream: bool = True):
+    """A socket. `spin_s` > 0 polls without blocking for that long before sleeping in select:
+    waking a sleeping process costs tens of microseconds on a VM, a spin a few (lockstep links)."""
+
+    def __init__(self, sock: socket.socket, peer=None, stream: bool = True, spin_s: float = 0.0):
         self.sock = sock
         self.peer = peer
         self.stream = stream
+        self.spin_s = spin_s
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -85,7 +89,26 @@ class SocketEndpoint(Endpoint):
         elif self.peer is not None:
             self.sock.sendto(data, self.peer)
 
+    def _spin(self) -> bytes | None:
+        end = time.perf_counter() + self.spin_s
+        sock = self.sock
+        while True:
+            try:
+                if self.stream:
+                    return sock.recv(65536, socket.MSG_DONTWAIT)
+                data, self.peer = sock.recvfrom(65536, socket.MSG_DONTWAIT)
+                return data
+            except (BlockingIOError, InterruptedError):
+                if time.perf_counter() >= end:
+                    return None
+            except (ConnectionResetError, BrokenPipeError):
+                return b""
+
     def recv(self, timeout_s: float | None) -> bytes | None:
+        if self.spin_s > 0.0:
+            data = self._spin()
+            if data is not None:
+                return data
         r, _, _ = select.select([self.sock], [], [], timeout_s)
         if not r:
             return None

@@ -1,8 +1,10 @@
 """The autopilot's end of the simulator link (HIL), as PX4's simulator_mavlink does it. Sans-IO.
 
-    out = link.connected()      HEARTBEAT (once; PX4 sends exactly one here) and the
-                                SET_MESSAGE_INTERVAL requests: HIL_STATE_QUATERNION at 200 Hz,
-                                and SIM_GROUND_TRUTH when the state source is `truth`
+    out = link.connected()      HEARTBEAT (once; PX4 sends exactly one here) and, when the state
+                                source is `truth`, SET_MESSAGE_INTERVAL requests for the ground
+                                truth: SIM_GROUND_TRUTH every step (this project's plant) and
+                                HIL_STATE_QUATERNION at 200 Hz (others), the latter cancelled
+                                as soon as SIM_GROUND_TRUTH arrives
     out = link.receive(data)    every sensor message into the flight core; each HIL_SENSOR with
                                 id 0 sets the clock, runs one core step and is answered with
                                 exactly one HIL_ACTUATOR_CONTROLS carrying the same time_usec
@@ -57,6 +59,12 @@ class SimLink:
                  before_step: Callable[[int], None] | None = None):
         self.core = core
         self.codec = Codec(system_id, component_id)
+        # With ground truth the encoder stream is redundant (SIM_GROUND_TRUTH carries the joints);
+        # the plant's command acknowledgements need no action.
+        ignored = {mavlink.MAVLINK_MSG_ID_COMMAND_ACK}
+        if core.state_source == "truth":
+            ignored.add(mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE)
+        self.codec.ignore_ids = frozenset(ignored)
         self.system_id = system_id
         self.tau_max_nm = core.params["AM_TAU_MAX_NM"]
         self.want_truth = core.state_source == "truth"
@@ -66,6 +74,7 @@ class SimLink:
         self.time_us: int | None = None
         self._truth_precise = False
         self._last_out = ActuatorOutputs(0, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0), False, False)
+        self._pending: list[bytes] = []
 
     @property
     def bad_frames(self) -> int:
@@ -79,17 +88,21 @@ class SimLink:
             type=mavlink.MAV_TYPE_QUADROTOR, autopilot=mavlink.MAV_AUTOPILOT_PX4, base_mode=base,
             custom_mode=0, system_status=mavlink.MAV_STATE_ACTIVE if self.core.armed else mavlink.MAV_STATE_STANDBY,
             mavlink_version=3))]
-        requests = [(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, HIL_STATE_INTERVAL_US)]
         if self.want_truth:
-            requests.append((mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH, 1))  # every sensor step
-        for msg_id, interval in requests:
-            out.append(pack(mavlink.MAVLink_command_long_message(
-                target_system=0, target_component=0, command=mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                confirmation=0, param1=msg_id, param2=interval, param3=0, param4=0, param5=0, param6=0, param7=0)))
+            # Full-precision truth from plants that have it; HIL_STATE_QUATERNION (cm-level) from
+            # the others (jMAVSim, Gazebo), stopped once SIM_GROUND_TRUTH shows up.
+            out.append(self._set_interval(mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH, 1))  # every sensor step
+            out.append(self._set_interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, HIL_STATE_INTERVAL_US))
         return b"".join(out)
 
+    def _set_interval(self, msg_id: int, interval_us: int) -> bytes:
+        return self.codec.pack(mavlink.MAVLink_command_long_message(
+            target_system=0, target_component=0, command=mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+            confirmation=0, param1=msg_id, param2=interval_us, param3=0, param4=0, param5=0, param6=0, param7=0))
+
     def receive(self, data: bytes) -> bytes:
-        out = []
+        out = self._pending
+        self._pending = []
         for msg in self.codec.parse(data):
             reply = self._dispatch(msg)
             if reply is not None:
@@ -118,7 +131,9 @@ class SimLink:
                 core.on_joints(t, tuple(msg.position[:2]), tuple(msg.velocity[:2]))
         elif mid == mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH:
             self.stats.truth += 1
-            self._truth_precise = True
+            if not self._truth_precise:
+                self._truth_precise = True
+                self._pending.append(self._set_interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, -1))
             core.on_truth(t, tuple(msg.position), tuple(msg.velocity), tuple(msg.acceleration), tuple(msg.q),
                           tuple(msg.angular_velocity))
             jq, jv = msg.joint_position, msg.joint_velocity
