@@ -40,6 +40,52 @@ def log(msg: str) -> None:
     print(f"autopilot: {msg}", flush=True)
 
 
+class LoopTimer:
+    """Wall-clock period of every scheduler loop (measured here, in the process shell: the core
+    itself runs on sensor time and reads no clock). An overrun is a period longer than 1.5 times
+    the nominal one: that loop missed a cycle."""
+
+    def __init__(self, core: FlightCore, path: Path | None):
+        self.path = path
+        self.loops = core.scheduler.loops
+        self._runs = [0] * len(self.loops)
+        self._last = [None] * len(self.loops)
+        self.periods: list[list[float]] = [[] for _ in self.loops]
+
+    def after_step(self) -> None:
+        if self.path is None:
+            return
+        now = time.perf_counter()
+        for i, lp in enumerate(self.loops):
+            if lp.runs != self._runs[i]:
+                self._runs[i] = lp.runs
+                last = self._last[i]
+                if last is not None:
+                    self.periods[i].append(now - last)
+                self._last[i] = now
+
+    def report(self) -> dict:
+        out = {}
+        for lp, per in zip(self.loops, self.periods):
+            if not per:
+                continue
+            a = np.array(per)
+            nominal = lp.period_us * 1e-6
+            out[lp.name] = {
+                "rate_hz": lp.rate_hz, "samples": int(a.size),
+                "period_p50_ms": float(np.percentile(a, 50) * 1e3), "period_p99_ms": float(np.percentile(a, 99) * 1e3),
+                "period_max_ms": float(a.max() * 1e3), "nominal_ms": nominal * 1e3,
+                "overruns": int(np.sum(a > 1.5 * nominal)),
+            }
+        return out
+
+    def write(self) -> None:
+        if self.path is not None:
+            import json
+
+            self.path.write_text(json.dumps(self.report(), indent=2) + "\n")
+
+
 class Recorder:
     """Rows of `autopilot.recording` at the logged samples (sample time multiple of the period)."""
 
@@ -83,6 +129,9 @@ def main_command(
     scenario: Annotated[Path | None, typer.Option(help="Start in a scenario's state (simulation only).")] = None,
     duration: Annotated[float | None, typer.Option(help="Stop after S seconds of sensor time.")] = None,
     record: Annotated[Path | None, typer.Option(help="Write the flight record (.npy) here at exit.")] = None,
+    timing: Annotated[Path | None, typer.Option(help="Write wall-clock loop periods (JSON) here at exit.")] = None,
+    spin_us: Annotated[float, typer.Option(help="Poll the sim link this long before sleeping (wake-up "
+                                                "latency vs CPU; 2500 keeps real-time jitter lowest).")] = 300.0,
 ) -> None:
     """The onboard autopilot process."""
     if sim is not None and sensors is not None:
@@ -123,15 +172,23 @@ def main_command(
         params = ParamStore(gains, overrides)
     except ParamError as e:
         fail(str(e))
-    sys.exit(fly(uri, params, state, targets, scenario is not None, duration, record, instance))
+    if not (math.isfinite(spin_us) and 0 <= spin_us <= 100_000):
+        fail(f"--spin-us must be within 0..100000, got {spin_us}")
+    sys.exit(fly(uri, params, state, targets, scenario is not None, duration, record, instance, timing, spin_us))
 
 
 def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, duration_s: float | None,
-        record: Path | None, instance: int) -> int:
+        record: Path | None, instance: int, timing: Path | None = None, spin_us: float = 300.0) -> int:
     core = FlightCore(params, state)
     if start_in_air:
         core.arm()
     recorder = Recorder(record, core)
+    timer = LoopTimer(core, timing)
+
+    def on_step(t_us: int, out) -> None:
+        timer.after_step()
+        recorder(t_us, out)
+
     stop = {"flag": False}
 
     def on_signal(signum, frame):
@@ -156,8 +213,8 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
                 break
             log(f"simulator connected on {uri}")
             if hasattr(ep, "spin_s"):
-                ep.spin_s = 0.0003  # the next sample follows a reply within ~0.1 ms in lockstep
-            link = SimLink(core, system_id=instance + 1, component_id=1, on_step=recorder, before_step=before_step)
+                ep.spin_s = spin_us * 1e-6
+            link = SimLink(core, system_id=instance + 1, component_id=1, on_step=on_step, before_step=before_step)
             ep.send(link.connected())
             done = False
             while not stop["flag"]:
@@ -189,6 +246,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
             time.sleep(0.2)
     finally:
         recorder.write()
+        timer.write()
         if link is not None:
             st = link.stats
             log(f"{st.sensor_samples} sensor samples, {st.actuator_replies} actuator replies, "

@@ -58,6 +58,7 @@ def main_command(
     wait_first_actuator: Annotated[bool, typer.Option("--wait-first-actuator",
                                                       help="Do not step before the first reply.")] = False,
     lockstep_timeout: Annotated[float, typer.Option(help="Wall seconds to wait for each reply.")] = 0.5,
+    pace_spin_ms: Annotated[float, typer.Option(help="Real-time pacing: spin this long before a step.")] = 1.5,
 ) -> None:
     """The MuJoCo plant behind the PX4 simulator MAVLink API."""
     if not (0 <= instance <= 9):
@@ -94,7 +95,10 @@ def main_command(
     plant.reset(keyframe)
     if any(sc.wind_force_ned_n):
         plant.set_wind_force(sc.wind_force_ned_n)
+    if not (math.isfinite(pace_spin_ms) and 0 <= pace_spin_ms <= 100):
+        fail(f"--pace-spin-ms must be within 0..100, got {pace_spin_ms}")
     cfg = ServerConfig(instance=instance, speed_factor=speed_factor, lockstep_timeout_s=lockstep_timeout,
+                       pace_spin_s=pace_spin_ms * 1e-3,
                        wait_first_actuator=wait_first_actuator, duration_s=duration, record_path=record, viewer=viewer)
     server = PlantServer(plant, cfg, log=log)
     try:

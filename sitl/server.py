@@ -45,6 +45,7 @@ class ServerConfig:
     speed_factor: float = 1.0  # 0 = as fast as the client answers
     lockstep_timeout_s: float = 0.5
     spin_s: float = 0.001  # poll for the reply this long before sleeping (wake-ups cost ~35 us here)
+    pace_spin_s: float = 0.0015  # real-time pacing: spin (not sleep) this long before each step
     wait_first_actuator: bool = False
     duration_s: float | None = None  # stop after this much flight time (from the first reply)
     record_path: Path | None = None
@@ -67,14 +68,15 @@ class ServerStats:
     reply_waits_s: list[float] = field(default_factory=list)
 
 
-def sleep_until(deadline: float) -> None:
-    """Sleep to a perf_counter deadline: coarse sleep, then a short spin for sub-ms accuracy."""
+def sleep_until(deadline: float, spin_s: float = 0.0015) -> None:
+    """Sleep to a perf_counter deadline: a coarse sleep to `spin_s` before it (the kernel may
+    oversleep by a fraction of a millisecond), then a spin for microsecond accuracy."""
     while True:
         left = deadline - time.perf_counter()
         if left <= 0:
             return
-        if left > 0.0015:
-            time.sleep(left - 0.001)
+        if left > spin_s:
+            time.sleep(left - spin_s)
 
 
 class PlantServer:
@@ -243,7 +245,7 @@ class PlantServer:
                         last_view = now
                 pace = cfg.speed_factor if cfg.speed_factor > 0 else (0.0 if link.got_first_actuator else 1.0)
                 if pace > 0:
-                    sleep_until(wall0 + (plant.time_us - sim0_us) * 1e-6 / pace)
+                    sleep_until(wall0 + (plant.time_us - sim0_us) * 1e-6 / pace, cfg.pace_spin_s)
         finally:
             sel.close()
 
