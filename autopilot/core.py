@@ -64,6 +64,12 @@ class ReferenceShell:
         self._path_T_s = 0.0
         self._desired: list[float] = []
         self._hold_q: tuple[float, float] | None = None
+        self._body_target: PositionTarget | None = None
+        self._body_pos: list[float] | None = None  # current point of the body path
+        self._body_from: list[float] = []
+        self._body_to: list[float] = []
+        self._body_t0_us = 0
+        self._body_T_s = 0.0
 
     def _start_path(self, now_us: int, target: EeTarget) -> None:
         to = [*target.pos_ned_m, target.yaw_rad, target.pitch_rad]
@@ -85,9 +91,27 @@ class ReferenceShell:
         if self._hold_q is None:
             ref, js = bus.reference, bus.joints
             self._hold_q = ref.q_rad if ref is not None else (js.q_rad if js is not None else (0.0, 0.0))
+        if bus.joint_target is not None:
+            self._hold_q = bus.joint_target
         t = bus.position_target
+        if t is not self._body_target:
+            start = self._body_pos or list(st.pos_ned_m)
+            self._body_from, self._body_to = start, list(t.pos_ned_m)
+            self._body_t0_us = now_us
+            self._body_T_s = min_jerk_duration_s(distance(start, t.pos_ned_m), t.speed_m_s)
+            self._body_target = t
+        x, v = min_jerk(self._body_from, self._body_to, (now_us - self._body_t0_us) * 1e-6, self._body_T_s)
+        self._body_pos = x
         nan3 = (math.nan, math.nan, math.nan)
-        bus.reference = Reference(now_us, tuple(t.pos_ned_m), (0.0, 0.0, 0.0), t.yaw_rad, self._hold_q, nan3, ())
+        bus.reference = Reference(now_us, (x[0], x[1], x[2]), (v[0], v[1], v[2]), t.yaw_rad, self._hold_q, nan3, ())
+
+    def configure(self, params: ParamStore) -> None:
+        """New gains and limits, keeping the reference and the CLIK state."""
+        c = self.clik
+        c.K[:3], c.K[3:] = params["CLIK_K_POS"], params["CLIK_K_ATT"]
+        c.rtol = params["CLIK_PINV_TOL"]
+        c.q_min, c.q_max = params["AM_Q_MIN_RAD"], params["AM_Q_MAX_RAD"]
+        self.speed_max = params["CLIK_SPEED_MAX"]
 
     def run(self, now_us: int, dt_s: float) -> None:
         bus = self.bus
@@ -98,6 +122,7 @@ class ReferenceShell:
             self._run_body_mode(now_us, st)
             return
         self._hold_q = None
+        self._body_target = self._body_pos = None
         if not self.started:
             self.clik.reset((*st.pos_ned_m, st.yaw_rad, *js.q_rad))
             p, ypr = ee_state(self.clik.gamma_r, st.pitch_rad, st.roll_rad, self.geom)
@@ -125,14 +150,21 @@ class ReferenceShell:
 class PositionShell:
     def __init__(self, bus: Bus, params: ParamStore):
         self.bus = bus
-        self.pid = PositionPid(PositionGains(
+        self.pid = PositionPid(self.gains(params))
+
+    def configure(self, params: ParamStore) -> None:
+        self.pid.g = self.gains(params)
+
+    @staticmethod
+    def gains(params: ParamStore) -> PositionGains:
+        return PositionGains(
             kp_x=params["POS_X_P"], kp_y=params["POS_Y_P"], ki_xy=params["POS_XY_I"],
             kd_xy=params["POS_XY_D"], kdd_xy=params["POS_XY_DD"], kp_z=params["POS_Z_P"],
             ki_z=params["POS_Z_I"], kd_z=params["POS_Z_D"], kdd_z=params["POS_Z_DD"],
             vel_ff=params["POS_VEL_FF"], i_window_m=params["POS_I_WIN_M"], i_vref_m_s=params["POS_I_VREF"],
             i_limit=params["POS_I_LIM"],
             tilt_max_rad=math.radians(params["POS_TILT_MAX"]), mass_kg=params["VEH_MASS_KG"],
-            gravity_m_s2=G_M_S2, thrust_max_n=4.0 * params["CA_ROT_TMAX_N"]))
+            gravity_m_s2=G_M_S2, thrust_max_n=4.0 * params["CA_ROT_TMAX_N"])
 
     def run(self, now_us: int, dt_s: float) -> None:
         bus = self.bus
@@ -150,8 +182,13 @@ class AttitudeShell:
     def __init__(self, bus: Bus, params: ParamStore, geom: ArmGeometry):
         self.bus = bus
         self.geom = geom
-        self.kp, self.kd = params["ATT_RP_P"], params["ATT_RP_D"]
         self.yaw = YawPid(params["ATT_Y_P"], params["ATT_Y_I"], params["ATT_Y_D"], params["ATT_Y_I_LIM"])
+        self.configure(params)
+
+    def configure(self, params: ParamStore) -> None:
+        self.kp, self.kd = params["ATT_RP_P"], params["ATT_RP_D"]
+        y = self.yaw
+        y.kp, y.ki, y.kd, y.i_lim = params["ATT_Y_P"], params["ATT_Y_I"], params["ATT_Y_D"], params["ATT_Y_I_LIM"]
         self.arm_ff = bool(params["ATT_ARM_FF"])
         self.mixer = Mixer(params["CA_ROT_ARM_M"], params["CA_ROT_KM"], params["CA_ROT_TMAX_N"])
 
@@ -178,6 +215,9 @@ class JointShell:
     def __init__(self, bus: Bus, params: ParamStore, geom: ArmGeometry):
         self.bus = bus
         self.geom = geom
+        self.configure(params)
+
+    def configure(self, params: ParamStore) -> None:
         self.kp, self.kp1, self.kd = params["JNT_KP"], params["JNT_KP1"], params["JNT_KD"]
         self.gff = bool(params["JNT_GFF"])
         self.tau_max = params["AM_TAU_MAX_NM"]
@@ -205,13 +245,19 @@ class FlightCore:
         self.params = params or ParamStore()
         self.state_source = state_source
         self.armed = False
+        self.idle = False  # armed on the ground: rotors at MOT_IDLE, no flight control
+        self.idle_cmd = self.params["MOT_IDLE"]
         self._build()
 
-    def _build(self) -> None:
+    def _build(self, keep_estimator: bool = False) -> None:
         p = self.params
+        old = getattr(self, "bus", None)
         self.bus = Bus()
         self.geom = ArmGeometry.from_params(p)
-        self.estimator = TruthSource() if self.state_source == "truth" else Estimator(p)
+        if keep_estimator and old is not None:
+            self.bus.state, self.bus.joints = old.state, old.joints
+        else:
+            self.estimator = TruthSource() if self.state_source == "truth" else Estimator(p)
         self.reference = ReferenceShell(self.bus, p, self.geom)
         self.position = PositionShell(self.bus, p)
         self.attitude = AttitudeShell(self.bus, p, self.geom)
@@ -225,10 +271,20 @@ class FlightCore:
         ])
 
     def reset(self) -> None:
-        """Rebuild every module from the current parameters (after a parameter change)."""
+        """Rebuild the controllers (integrators, CLIK, paths) from the current parameters; the
+        estimator and its state are kept."""
         ee, pos = self.bus.ee_target, self.bus.position_target
-        self._build()
+        self._build(keep_estimator=True)
         self.bus.ee_target, self.bus.position_target = ee, pos
+
+    def apply_params(self) -> None:
+        """Take new gains and limits in flight without resetting any state (PX4's parameter
+        update). Loop rates and estimator settings take effect at the next restart."""
+        self.reference.configure(self.params)
+        self.position.configure(self.params)
+        self.attitude.configure(self.params)
+        self.joint.configure(self.params)
+        self.idle_cmd = self.params["MOT_IDLE"]
 
     # -- inputs ------------------------------------------------------------------------------
     def on_imu(self, time_us: int, accel_frd_m_s2, gyro_frd_rad_s) -> None:
@@ -275,6 +331,12 @@ class FlightCore:
         self.bus.position_target = target
         self.bus.ee_target = None
 
+    def set_joint_target(self, q_rad: tuple[float, float] | None) -> None:
+        """Joint angles for the arm while the body is position-controlled (None: hold)."""
+        if q_rad is not None and not all(math.isfinite(v) for v in q_rad):
+            raise ValueError("joint target must be finite")
+        self.bus.joint_target = q_rad
+
     def arm(self) -> None:
         if not self.armed:
             self.reset()
@@ -282,6 +344,18 @@ class FlightCore:
 
     def disarm(self) -> None:
         self.armed = False
+        self.idle = False
+
+    def set_idle(self, idle: bool) -> None:
+        """Spool the rotors down to idle (landed) or hand them back to flight control; leaving
+        idle restarts the controllers so no integrator carries ground contact into the air."""
+        if self.idle and not idle:
+            self.reset()
+        self.idle = idle
+
+    @property
+    def state_valid(self) -> bool:
+        return self.bus.state is not None
 
     # -- the cycle ---------------------------------------------------------------------------
     def _run_estimator(self, now_us: int, dt_s: float) -> None:
@@ -294,4 +368,7 @@ class FlightCore:
         bus = self.bus
         if not self.armed:
             return ActuatorOutputs(time_us, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0), False, False)
+        if self.idle:
+            u = self.idle_cmd
+            return ActuatorOutputs(time_us, (u, u, u, u), bus.joint_tau_nm, True, False)
         return ActuatorOutputs(time_us, bus.rotor_cmd, bus.joint_tau_nm, True, bus.saturated)

@@ -88,6 +88,7 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("POS_I_VREF", 0.0, "m/s", 0.0, 10, "Integrate only while the reference is slower (0 = always)", "position"),
     _f("POS_I_LIM", 5.0, "m s", 0.0, 100, "Integrator clamp per axis", "position"),
     _f("POS_TILT_MAX", 35.0, "deg", 1.0, 80, "Tilt setpoint limit", "position"),
+    _f("MOT_IDLE", 0.05, "", 0.0, 0.3, "Rotor command while armed on the ground", "airframe"),
     # Joint loop, eq. (19).
     _f("JNT_KP", 1.0, "", 0.0, 100, "Joint outer gain Kp of U = Kp (Kp1 e - Kd qd)", "joint"),
     _f("JNT_KP1", 50.0, "N m/rad", 0.0, 1000, "Joint angle gain Kp1", "joint"),

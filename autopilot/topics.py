@@ -39,10 +39,12 @@ class EeTarget(NamedTuple):
 
 
 class PositionTarget(NamedTuple):
-    """Where the quadrotor body should go when no end-effector target is active (or no arm)."""
+    """Where the quadrotor body should go when no end-effector target is active (or no arm).
+    `speed_m_s` > 0 flies there on a minimum-jerk path at that peak speed; 0 steps the reference."""
 
     pos_ned_m: tuple[float, float, float]
     yaw_rad: float = 0.0
+    speed_m_s: float = 0.0
 
 
 class Reference(NamedTuple):
@@ -81,6 +83,7 @@ class Bus:
     joints: JointState | None = None
     ee_target: EeTarget | None = None
     position_target: PositionTarget | None = None
+    joint_target: tuple[float, float] | None = None
     reference: Reference | None = None
     attitude_sp: AttitudeSetpoint | None = None
     torque_frd_nm: tuple[float, float, float] = (0.0, 0.0, 0.0)
