@@ -169,6 +169,10 @@ class PositionShell:
     def run(self, now_us: int, dt_s: float) -> None:
         bus = self.bus
         st, ref = bus.state, bus.reference
+        ov = bus.attitude_override
+        if ov is not None:  # offboard attitude: the position loop stands aside
+            bus.attitude_sp = AttitudeSetpoint(now_us, ov[0], ov[1], ov[2], ov[3])
+            return
         if st is None or ref is None:
             return
         d = self.pid.update(st.pos_ned_m, st.vel_ned_m_s, st.acc_ned_m_s2, st.yaw_rad, st.roll_rad,
@@ -330,6 +334,15 @@ class FlightCore:
                 raise ValueError("position target must be finite")
         self.bus.position_target = target
         self.bus.ee_target = None
+
+    def set_attitude_override(self, roll_pitch_yaw_thrust: tuple[float, float, float, float] | None) -> None:
+        """Offboard attitude (roll, pitch, yaw rad, collective thrust N) instead of the position
+        loop; None hands control back (the position integrators restart)."""
+        if roll_pitch_yaw_thrust is not None and not all(math.isfinite(v) for v in roll_pitch_yaw_thrust):
+            raise ValueError("attitude setpoint must be finite")
+        if roll_pitch_yaw_thrust is None and self.bus.attitude_override is not None:
+            self.position.pid.reset()
+        self.bus.attitude_override = roll_pitch_yaw_thrust
 
     def set_joint_target(self, q_rad: tuple[float, float] | None) -> None:
         """Joint angles for the arm while the body is position-controlled (None: hold)."""

@@ -84,6 +84,7 @@ class Bus:
     ee_target: EeTarget | None = None
     position_target: PositionTarget | None = None
     joint_target: tuple[float, float] | None = None
+    attitude_override: tuple[float, float, float, float] | None = None  # roll, pitch, yaw rad, thrust N
     reference: Reference | None = None
     attitude_sp: AttitudeSetpoint | None = None
     torque_frd_nm: tuple[float, float, float] = (0.0, 0.0, 0.0)

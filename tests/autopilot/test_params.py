@@ -57,9 +57,10 @@ def test_every_param_has_unit_and_description():
         assert isinstance(d.unit, str), d.name
         assert isinstance(d.description, str) and d.description.strip(), d.name
         assert d.group, d.name
-        if d.unit == "" and d.type == "int32":
-            # a unitless integer is a flag or an enumeration with a small range (EST_AID 0/1)
-            assert (d.min, d.max) == (0, 1), d.name
+        if d.unit == "" and d.type == "int32" and d.name not in ("MAV_SYS_ID", "SYS_AUTOSTART"):
+            # a unitless integer is a flag or an enumeration with a small range (EST_AID 0/1,
+            # NAV_DLL_ACT 0..6); ids are the exception
+            assert d.min == 0 and d.max <= 10, d.name
 
 
 def test_rates_and_gains_have_their_units():
