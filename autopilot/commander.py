@@ -186,9 +186,9 @@ class Commander:
         return ACCEPTED
 
     def arm_in_air(self) -> None:
-        """Simulation-only scenario start: armed and flying at the current state."""
+        """Simulation-only scenario start: armed and flying at the current state (home is set
+        at the first state estimate)."""
         self.core.arm()
-        self.home = self._pos()
         self.landed = False
         self.landed_state = R.MAV_LANDED_STATE_IN_AIR
 
@@ -418,7 +418,7 @@ class Commander:
                 self.navigator.update(now_us, self)
             if self.landed and self.armed:
                 self._auto_disarm(now_us)
-            if not self.armed and self.landed and self.origin is not None and self.home is None:
+            if self.home is None:
                 self.home = st.pos_ned_m
         self._failsafes(now_us)
         return self._take_events()

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import signal
+import socket
 import sys
 import time
 from pathlib import Path
@@ -23,6 +24,7 @@ import numpy as np
 import typer
 
 from autopilot.core import STATE_SOURCES, FlightCore
+from autopilot.vehicle import Vehicle
 from autopilot.mavlink.endpoint import EndpointError, open_endpoint, parse_uri
 from autopilot.mavlink.sim_link import SimLink
 from autopilot.params import PRESETS, ParamError, ParamStore
@@ -132,6 +134,10 @@ def main_command(
     timing: Annotated[Path | None, typer.Option(help="Write wall-clock loop periods (JSON) here at exit.")] = None,
     spin_us: Annotated[float, typer.Option(help="Poll the sim link this long before sleeping (wake-up "
                                                 "latency vs CPU; 2500 keeps real-time jitter lowest).")] = 300.0,
+    ground: Annotated[bool, typer.Option("--ground/--no-ground", help="Serve the ground links (UDP, as PX4).")] = True,
+    params_file: Annotated[Path | None, typer.Option(help="Load parameters from and save them to this file.")] = None,
+    speed_factor: Annotated[float, typer.Option(help="The simulator's speed factor (scales loss timeouts).")] = 1.0,
+    remote_host: Annotated[str, typer.Option(help="Host the ground links send to.")] = "127.0.0.1",
 ) -> None:
     """The onboard autopilot process."""
     if sim is not None and sensors is not None:
@@ -174,16 +180,48 @@ def main_command(
         fail(str(e))
     if not (math.isfinite(spin_us) and 0 <= spin_us <= 100_000):
         fail(f"--spin-us must be within 0..100000, got {spin_us}")
-    sys.exit(fly(uri, params, state, targets, scenario is not None, duration, record, instance, timing, spin_us))
+    if not (math.isfinite(speed_factor) and speed_factor >= 0):
+        fail(f"--speed-factor must be >= 0, got {speed_factor}")
+    sys.exit(fly(uri, params, state, targets, scenario is not None, duration, record, instance, timing, spin_us,
+                 ground, params_file, speed_factor, remote_host))
+
+
+GROUND_PORTS = {"api": (14580, 14540), "gcs": (18570, 14550)}  # (local base, remote base) as PX4 SITL
+
+
+def open_ground_socket(local_port: int) -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind(("0.0.0.0", local_port))
+    except OSError as e:
+        s.close()
+        fail(f"UDP port {local_port} is busy ({e.strerror}): another autopilot instance running? Use --instance")
+    s.setblocking(False)
+    return s
 
 
 def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, duration_s: float | None,
-        record: Path | None, instance: int, timing: Path | None = None, spin_us: float = 300.0) -> int:
-    core = FlightCore(params, state)
+        record: Path | None, instance: int, timing: Path | None = None, spin_us: float = 300.0,
+        ground: bool = True, params_file: Path | None = None, speed_factor: float = 1.0,
+        remote_host: str = "127.0.0.1") -> int:
+    vehicle = Vehicle(params, state, system_id=instance + 1, params_file=params_file)
+    for w in vehicle.load_warnings:
+        log(f"parameters: {w}")
+    vehicle.scale_failsafe_timeouts(speed_factor)
+    core = vehicle.core
     if start_in_air:
-        core.arm()
+        vehicle.commander.arm_in_air()
     recorder = Recorder(record, core)
     timer = LoopTimer(core, timing)
+    links = []
+    if ground:
+        for name, profile in (("api", "onboard"), ("gcs", "normal")):
+            local, remote = GROUND_PORTS[name]
+            remote_port = remote + instance if name == "api" else remote
+            sock = open_ground_socket(local + instance)
+            links.append((vehicle.ground.add_link(name, profile), sock, (remote_host, remote_port)))
+        log(f"ground links: MAVSDK/API udp {14580 + instance} -> {14540 + instance}, GCS udp {18570 + instance} -> 14550, "
+            f"MAV_SYS_ID {instance + 1}")
 
     def on_step(t_us: int, out) -> None:
         timer.after_step()
@@ -204,6 +242,28 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
             first_us.append(t_us)
         while pending and (t_us - first_us[0]) >= pending[0].time_s * 1e6:
             core.set_ee_target(pending.pop(0).target)
+        vehicle.before_step(t_us)
+
+    last_ground_us = [0]
+
+    def service_ground(now_us: int) -> None:
+        for link, sock, remote in links:
+            while True:
+                try:
+                    data, addr = sock.recvfrom(65536)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break
+                vehicle.ground.receive(link, data, now_us)
+        for link, data in vehicle.ground.poll(now_us).items():
+            for lk, sock, remote in links:
+                if lk is link:
+                    try:
+                        sock.sendto(data, remote)
+                    except OSError:
+                        pass  # nobody listening on the remote port: UDP drops it, as PX4's does
+        last_ground_us[0] = now_us
 
     link = None
     try:
@@ -214,12 +274,15 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
             log(f"simulator connected on {uri}")
             if hasattr(ep, "spin_s"):
                 ep.spin_s = spin_us * 1e-6
-            link = SimLink(core, system_id=instance + 1, component_id=1, on_step=on_step, before_step=before_step)
+            link = SimLink(core, system_id=instance + 1, component_id=1, on_step=on_step, before_step=before_step,
+                           on_gps=vehicle.on_gps)
             ep.send(link.connected())
             done = False
             while not stop["flag"]:
                 data = ep.recv(0.5)
                 if data is None:
+                    if links and link.time_us is not None:
+                        service_ground(link.time_us)
                     continue
                 if data == b"":
                     break
@@ -229,8 +292,11 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
                         ep.send(out)
                     except OSError:
                         break
-                if duration_s is not None and first_us and link.time_us is not None and \
-                        link.time_us - first_us[0] >= int(round(duration_s * 1e6)):
+                now = link.time_us
+                if links and now is not None and now - last_ground_us[0] >= 10_000:
+                    service_ground(now)
+                if duration_s is not None and first_us and now is not None and \
+                        now - first_us[0] >= int(round(duration_s * 1e6)):
                     done = True
                     break
             ep.close()
@@ -247,6 +313,8 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
     finally:
         recorder.write()
         timer.write()
+        for _, sock, _ in links:
+            sock.close()
         if link is not None:
             st = link.stats
             log(f"{st.sensor_samples} sensor samples, {st.actuator_replies} actuator replies, "

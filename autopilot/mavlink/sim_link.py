@@ -56,7 +56,7 @@ class SimLinkStats:
 class SimLink:
     def __init__(self, core: FlightCore, system_id: int = 1, component_id: int = 1,
                  on_step: Callable[[int, ActuatorOutputs], None] | None = None,
-                 before_step: Callable[[int], None] | None = None):
+                 before_step: Callable[[int], None] | None = None, on_gps=None):
         self.core = core
         self.codec = Codec(system_id, component_id)
         # With ground truth the encoder stream is redundant (SIM_GROUND_TRUTH carries the joints);
@@ -70,6 +70,7 @@ class SimLink:
         self.want_truth = core.state_source == "truth"
         self.on_step = on_step  # after each core step: (time_us, outputs), e.g. a recorder
         self.before_step = before_step  # before each core step: (time_us), e.g. a target timeline
+        self.on_gps = on_gps  # every HIL_GPS fix: (lat, lon, alt, vel_ned, eph_m, epv_m, fix_type, satellites)
         self.stats = SimLinkStats()
         self.time_us: int | None = None
         self._truth_precise = False
@@ -116,10 +117,13 @@ class SimLink:
             return self._hil_sensor(msg)
         t = self.time_us if self.time_us is not None else 0
         if mid == mavlink.MAVLINK_MSG_ID_HIL_GPS:
+            vel = (msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01)
             if msg.fix_type >= 3:
                 self.stats.gps += 1
-                core.on_gps(t, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
-                            (msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01))
+                core.on_gps(t, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, vel)
+            if self.on_gps is not None:
+                self.on_gps(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, vel, msg.eph * 0.01, msg.epv * 0.01,
+                            msg.fix_type, msg.satellites_visible)
         elif mid == mavlink.MAVLINK_MSG_ID_ODOMETRY:
             if msg.estimator_type in _MOCAP_TYPES and msg.frame_id in (mavlink.MAV_FRAME_LOCAL_NED,
                                                                        mavlink.MAV_FRAME_LOCAL_FRD):

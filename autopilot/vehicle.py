@@ -1,0 +1,106 @@
+"""The onboard vehicle: flight core, commander, navigator, missions and parameters wired together,
+as the autopilot process runs them. Transport-free: the process feeds it sensor samples (the sim
+link) and ground-link bytes, and it never reads a clock (time is the sensor clock)."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+from autopilot.commander import Commander
+from autopilot.core import FlightCore
+from autopilot.geo import LocalOrigin
+from autopilot.mavlink.ground import GroundLinks
+from autopilot.mavlink.mission_service import MissionServer
+from autopilot.mavlink.param_service import ParamService
+from autopilot.mavlink.telemetry import GpsFix
+from autopilot.navigator import Navigator
+from autopilot.params import ParamStore
+
+# Without GPS (motion capture only) the local frame is tied to PX4's default home.
+DEFAULT_ORIGIN = LocalOrigin(47.397742, 8.545594, 488.0)
+ORIGIN_WAIT_US = 2_000_000
+
+
+class Vehicle:
+    def __init__(self, params: ParamStore, state_source: str = "estimated", system_id: int = 1,
+                 params_file: Path | None = None, component_id: int = 1):
+        self.params = params
+        self.system_id = system_id
+        self.component_id = component_id
+        self.core = FlightCore(params, state_source)
+        self.params_service = ParamService(params, params_file, on_change=self._param_changed,
+                                           system_id=system_id, component_id=component_id)
+        self.load_warnings = self.params_service.load() if params_file is not None else []
+        self.missions = MissionServer(system_id, component_id, validate=self._validate, on_change=self._mission_changed)
+        self.navigator = Navigator(lambda: self.missions.items(0), lambda: self.missions.current_seq,
+                                   self.missions.set_current)
+        self.commander = Commander(self.core, params, self.navigator)
+        self.ground = GroundLinks(self)
+        self.boot_us: int = 0
+        self.last_gps: GpsFix | None = None
+        self.gps_ok = False
+        self.load_permille = 0.0
+        self._first_state_us: int | None = None
+        self._wall0 = time.time()
+
+    # -- wiring ------------------------------------------------------------------------------
+    def _param_changed(self, name: str, value: float) -> None:
+        self.core.apply_params()
+
+    def _validate(self, mission_type: int, items: list):
+        return self.navigator.validate(self.commander, mission_type, items)
+
+    def _mission_changed(self, mission_type: int, items: list) -> None:
+        if mission_type == 0 and self.commander.nav == "MISSION":
+            self.navigator.start(0)
+
+    # -- inputs from the sim link ------------------------------------------------------------
+    def on_gps(self, lat_deg: float, lon_deg: float, alt_m: float, vel_ned_m_s, eph_m: float, epv_m: float,
+               fix_type: int, satellites: int) -> None:
+        self.last_gps = GpsFix(lat_deg, lon_deg, alt_m, tuple(vel_ned_m_s), eph_m, epv_m, fix_type, satellites)
+        self.gps_ok = fix_type >= 3 and satellites >= 6 and eph_m <= 3.0
+        st = self.core.bus.state
+        if self.gps_ok and self.commander.origin is None and st is not None:
+            # Origin such that the GPS fix maps onto the current local estimate.
+            probe = LocalOrigin(lat_deg, lon_deg, alt_m)
+            lat0, lon0, alt0 = probe.to_global(-st.pos_ned_m[0], -st.pos_ned_m[1], -st.pos_ned_m[2])
+            self.commander.set_origin(LocalOrigin(lat0, lon0, alt0))
+
+    def before_step(self, now_us: int) -> None:
+        if self.boot_us == 0:
+            self.boot_us = now_us
+        if self.commander.origin is None and self.core.state_valid:
+            if self._first_state_us is None:
+                self._first_state_us = now_us
+            elif now_us - self._first_state_us > ORIGIN_WAIT_US and self.last_gps is None:
+                self.commander.set_origin(DEFAULT_ORIGIN)
+        ev = self.commander.update(now_us)
+        for severity, text in ev.texts:
+            self.ground.broadcast(self.ground_statustext(severity, text))
+
+    @staticmethod
+    def ground_statustext(severity: int, text: str):
+        from autopilot.mavlink.ground import statustext
+
+        return statustext(severity, text)
+
+    # -- what telemetry reports --------------------------------------------------------------
+    def battery(self, now_us: int) -> tuple[float, float, float]:
+        """A 4S pack draining with flight time: (volts, amps, percent remaining)."""
+        flown_s = max(0.0, (now_us - self.boot_us) * 1e-6)
+        pct = max(5.0, 100.0 - flown_s / 12.0)  # about 19 minutes of flight
+        amps = 15.0 if self.core.armed else 0.5
+        return 14.0 + 2.6 * pct / 100.0, amps, pct
+
+    def unix_time_us(self, now_us: int) -> int:
+        return int(self._wall0 * 1e6) + max(0, now_us - self.boot_us)
+
+    def scale_failsafe_timeouts(self, speed_factor: float) -> None:
+        """PX4's rcS: with PX4_SIM_SPEED_FACTOR the loss timeouts are multiplied by it, so they
+        keep their wall-clock length while the sensor clock runs faster."""
+        if speed_factor > 1.0 and math.isfinite(speed_factor):
+            for name in ("COM_DL_LOSS_T", "COM_OF_LOSS_T"):
+                d = self.params.get(name)
+                self.params.set(name, min(d * speed_factor, 300.0 if name == "COM_DL_LOSS_T" else 60.0))

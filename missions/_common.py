@@ -1,0 +1,73 @@
+"""Shared plumbing of the mission scripts: argument parsing, connecting with MAVSDK 4.x (the
+native binding), waiting for the vehicle, and clean failure messages."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import sys
+
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+DEFAULT_URL = "udpin://0.0.0.0:14540"
+
+
+class MissionFailed(Exception):
+    pass
+
+
+def parse_args(description: str, extra=None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--connect", default=DEFAULT_URL, help=f"MAVSDK connection URL (default {DEFAULT_URL})")
+    ap.add_argument("--timeout", type=float, default=120.0, help="give up after this many seconds")
+    if extra is not None:
+        extra(ap)
+    return ap.parse_args()
+
+
+def say(msg: str) -> None:
+    print(msg, flush=True)
+
+
+async def connect(url: str, timeout_s: float = 30.0):
+    mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    await mavsdk.add_any_connection(url)
+    say(f"waiting for a vehicle on {url}")
+    system = await mavsdk.first_autopilot(timeout_s)
+    if system is None:
+        raise MissionFailed(f"no vehicle on {url} within {timeout_s:g} s")
+    return mavsdk, system
+
+
+async def wait_until(agen, pred, timeout_s: float, what: str):
+    async def _wait():
+        async for v in agen:
+            if pred(v):
+                return v
+    try:
+        return await asyncio.wait_for(_wait(), timeout_s)
+    except asyncio.TimeoutError:
+        raise MissionFailed(f"timed out after {timeout_s:g} s waiting for {what}") from None
+
+
+async def ready_and_armed(system, timeout_s: float = 60.0):
+    action, telemetry = ActionAsync(system), TelemetryAsync(system)
+    say("waiting for the vehicle to be ready (position estimate, home)")
+    await wait_until(telemetry.subscribe_health(), lambda h: h.is_global_position_ok and h.is_home_position_ok
+                     and h.is_local_position_ok, timeout_s, "a position estimate and home")
+    say("arming")
+    await action.arm()
+    return action, telemetry
+
+
+def run(main_coro) -> None:
+    try:
+        asyncio.run(main_coro)
+    except MissionFailed as e:
+        print(f"FAILED: {e}", file=sys.stderr)
+        sys.exit(1)
+    except Exception as e:  # MAVSDK errors carry the result the vehicle gave
+        print(f"FAILED: {type(e).__name__}: {e}", file=sys.stderr)
+        sys.exit(1)
