@@ -178,6 +178,11 @@ class Commander:
         self.core.arm()
         self.home = self._pos()
         self._failsafe = False
+        # Stow the arm (q = 0 by default: links forward) before any EE task. A drooped arm puts
+        # the end-effector well below the centre of mass, and CLIK, which sees the measured roll
+        # and pitch, then couples quadrotor tilt into its references strongly enough to go unstable
+        # with the tuned gains (observed: a 0.2 m lever diverged, 0.12 m is fine).
+        self.core.set_joint_target((self.params["AM_STOW_Q1"], self.params["AM_STOW_Q2"]))
         if self.landed:
             self.core.set_idle(True)
             self.core.set_position_target(PositionTarget(self._pos(), self._yaw()))

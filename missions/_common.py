@@ -71,3 +71,22 @@ def run(main_coro) -> None:
     except Exception as e:  # MAVSDK errors carry the result the vehicle gave
         print(f"FAILED: {type(e).__name__}: {e}", file=sys.stderr)
         sys.exit(1)
+
+
+def dialect_xml() -> str:
+    """The dialect as one self-contained XML, as MAVSDK's MavlinkDirect wants it."""
+    from mavlink_dialect import STANDALONE_XML
+
+    return STANDALONE_XML.read_text()
+
+
+async def ee_states(system):
+    """END_EFFECTOR_STATE messages (the dialect) as dicts, via MavlinkDirect."""
+    import json
+
+    from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+
+    md = MavlinkDirectAsync(system)
+    await md.load_custom_xml(dialect_xml())
+    async for msg in md.subscribe_message("END_EFFECTOR_STATE"):
+        yield json.loads(msg.fields_json)

@@ -136,6 +136,14 @@ def main_command(
     if sc is not None:
         plant_argv += ["--scenario", str(sc.path), "--wait-first-actuator"]
         ap_argv += ["--scenario", str(sc.path)]
+    else:  # a PX4-style session: the real Pelican on the ground, tuned gains, parameters kept
+        plant_argv += ["--preset", "realistic", "--keyframe", "ground"]
+        state_dir = Path(os.environ.get("XDG_STATE_HOME", Path.home() / ".local" / "state")) / "amv"
+        state_dir.mkdir(parents=True, exist_ok=True)
+        ap_argv += ["--params-file", str(state_dir / f"parameters-{instance}.params")]
+    # Loss timeouts in sensor time, scaled as PX4's rcS does; lockstep-max has no fixed factor,
+    # so it is given the highest it reaches here (about 30x).
+    ap_argv += ["--speed-factor", "30" if lockstep_max else repr(speed_factor)]
     if seed is not None:
         plant_argv += ["--seed", str(seed)]
     if viewer:

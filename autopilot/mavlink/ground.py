@@ -269,7 +269,7 @@ class GroundLinks:
         if not math.isfinite(msg_id):
             return Result(M.MAV_RESULT_DENIED, "request message: non-finite id")
         mid = int(msg_id)
-        if mid in (M.MAVLINK_MSG_ID_COMPONENT_INFORMATION, 397, 300):
+        if mid in (395, 397, 300):  # COMPONENT_INFORMATION, COMPONENT_METADATA, PROTOCOL_VERSION
             return Result(M.MAV_RESULT_UNSUPPORTED, "")
         msg = self.telemetry.build(mid, now_us)
         if msg is None:
