@@ -6,6 +6,7 @@ one sensor step (2 ms) at a time, so both paths give the same trajectory for the
 
 from __future__ import annotations
 
+import struct
 import time
 from dataclasses import dataclass, field, replace
 from typing import Callable
@@ -25,6 +26,17 @@ from sitl.sensors import SensorConfig
 # The paper's task in its own frame (x north, y west, z up), converted once to NED.
 PAPER_EE_TARGET_WORLD_M = (0.77587, 0.5, 1.3816)
 PAPER_EE_TARGET_NED_M = vec_world_to_ned(PAPER_EE_TARGET_WORLD_M)
+
+def f32(values) -> tuple[float, ...]:
+    """Values as the MAVLink link carries them (float32), so the in-process path and the two
+    processes see the same numbers and fly the same trajectory for the same seed. Integer wire
+    fields (GPS degE7, mm, cm/s) are rounded where they are fed."""
+    n = len(values)
+    return _F32[n].unpack(_F32[n].pack(*values))
+
+
+_F32 = {n: struct.Struct(f"<{n}f") for n in range(1, 5)}
+
 
 @dataclass
 class TargetEvent:
@@ -74,6 +86,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunR
         plant.set_wind_force(cfg.wind_force_ned_n)
     core = FlightCore(params, cfg.state)
     core.arm()
+    tau_max, servo_max = params["AM_TAU_MAX_NM"], plant.servo_torque_max_nm
     events = sorted(cfg.targets, key=lambda e: e.time_s)
     step_us = plant.step_us
     n_ticks = int(round(cfg.duration_s * 1e6 / step_us))
@@ -96,21 +109,23 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunR
         s = plant.sample()
         tr = s.truth
         imu = s.imu
-        core.on_imu(t_us, imu.accel_frd_m_s2, imu.gyro_frd_rad_s)
+        core.on_imu(t_us, f32(imu.accel_frd_m_s2), f32(imu.gyro_frd_rad_s))
         if s.mag is not None:
-            core.on_mag(t_us, s.mag.mag_frd_gauss)
+            core.on_mag(t_us, f32(s.mag.mag_frd_gauss))
         if s.baro is not None:
-            core.on_baro(t_us, s.baro.pressure_hpa)
+            core.on_baro(t_us, f32((s.baro.pressure_hpa,))[0])
         if s.gps is not None:
             g = s.gps
-            core.on_gps(t_us, g.lat_deg, g.lon_deg, g.alt_msl_m, g.vel_ned_m_s)
+            core.on_gps(t_us, round(g.lat_deg * 1e7) * 1e-7, round(g.lon_deg * 1e7) * 1e-7,
+                        round(g.alt_msl_m * 1000) * 1e-3, tuple(round(x * 100) * 0.01 for x in g.vel_ned_m_s))
         if s.mocap is not None:
-            core.on_mocap(t_us, s.mocap.pos_ned_m, s.mocap.q_wxyz)
+            core.on_mocap(t_us, f32(s.mocap.pos_ned_m), f32(s.mocap.q_wxyz))
         if cfg.state == "truth":
-            core.on_joints(t_us, tr.q_rad, tr.qdot_rad_s)
-            core.on_truth(t_us, tr.pos_ned_m, tr.vel_ned_m_s, tr.accel_ned_m_s2, tr.q_wxyz, tr.omega_frd_rad_s)
+            core.on_joints(t_us, f32(tr.q_rad), f32(tr.qdot_rad_s))
+            core.on_truth(t_us, f32(tr.pos_ned_m), f32(tr.vel_ned_m_s), f32(tr.accel_ned_m_s2), f32(tr.q_wxyz),
+                          f32(tr.omega_frd_rad_s))
         elif s.joints is not None:
-            core.on_joints(t_us, s.joints.q_rad, s.joints.qdot_rad_s)
+            core.on_joints(t_us, f32(s.joints.q_rad), f32(s.joints.qdot_rad_s))
         out = core.step(t_us)
         if out.saturated:
             sat_ticks += 1
@@ -124,7 +139,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunR
                 progress(t_us * 1e-6)
         if k == n_ticks:
             break
-        plant.apply(out.rotor_cmd, out.joint_tau_nm)
+        plant.apply(f32(out.rotor_cmd), [x * servo_max for x in f32([t / tau_max for t in out.joint_tau_nm])])
         plant.advance()
     wall = time.perf_counter() - t_wall
     record = merge(plant_rows[:row], ap_rows[:row])

@@ -102,6 +102,7 @@ class PlantLink:
         self.bad_frames_before += self.codec.bad_frames
         self.codec = Codec(1, SIM_COMPONENT_ID)
         self.intervals_us: dict[int, int] = {}
+        self._next_due_us: dict[int, int] = {}
         self.got_first_actuator = False
         self.last_sample_time_usec = 0
         self.client_sysid: int | None = None
@@ -109,12 +110,16 @@ class PlantLink:
         self._tick = 0
 
     # -- outgoing -----------------------------------------------------------------------------
-    def _due(self, msg_id: int) -> bool:
+    def _due(self, msg_id: int, t_us: int) -> bool:
+        """Requested streams keep their mean interval exactly (5000 us on 2000 us steps: 2, 3, 2, 3...)."""
         iv = self.intervals_us.get(msg_id)
         if iv is None or iv < 0:
             return False
-        every = max(1, round(iv / self.step_us)) if iv > 0 else 1
-        return self._tick % every == 0
+        due = self._next_due_us.get(msg_id, t_us)
+        if t_us < due:
+            return False
+        self._next_due_us[msg_id] = due + max(iv, 1)
+        return True
 
     def sample_bytes(self, s: PlantSample) -> bytes:
         t = s.time_us + HIL_TIME_ORIGIN_US
@@ -148,9 +153,9 @@ class PlantLink:
                 time_usec=t, joint_count=2, position=[*j.q_rad, math.nan, math.nan],
                 velocity=[*j.qdot_rad_s, math.nan, math.nan], effort=_NAN4)))
         tr = s.truth
-        if self._due(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION):
+        if self._due(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, t):
             out.append(pack(self._hil_state_quaternion(t, tr)))
-        if self._due(mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH):
+        if self._due(mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH, t):
             out.append(pack(mavlink.MAVLink_sim_ground_truth_message(
                 time_usec=t, position=list(tr.pos_ned_m), velocity=list(tr.vel_ned_m_s),
                 acceleration=list(tr.accel_ned_m_s2), q=list(tr.q_wxyz), angular_velocity=list(tr.omega_frd_rad_s),
@@ -176,22 +181,18 @@ class PlantLink:
 
     def _hil_state_quaternion(self, t: int, tr):
         lat, lon = ned_to_lat_lon(tr.pos_ned_m[0], tr.pos_ned_m[1], self.home[0], self.home[1])
-        w, x, y, z = tr.q_wxyz
+        # Accelerations as Gazebo sends them and PX4 reads them (it divides by 1000): the NED
+        # kinematic acceleration in m/s^2 * 1000, not the spec's mG.
         ax, ay, az = tr.accel_ned_m_s2
-        az -= G_M_S2  # specific force in NED, then into FRD: R^T (a - g)
-        fx = (1 - 2 * (y * y + z * z)) * ax + 2 * (x * y + w * z) * ay + 2 * (x * z - w * y) * az
-        fy = 2 * (x * y - w * z) * ax + (1 - 2 * (x * x + z * z)) * ay + 2 * (y * z + w * x) * az
-        fz = 2 * (x * z + w * y) * ax + 2 * (y * z - w * x) * ay + (1 - 2 * (x * x + y * y)) * az
         v = tr.vel_ned_m_s
         speed = int(round(math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) * 100))
-        mg = 1000.0 / G_M_S2
         return mavlink.MAVLink_hil_state_quaternion_message(
             time_usec=t, attitude_quaternion=list(tr.q_wxyz), rollspeed=tr.omega_frd_rad_s[0],
             pitchspeed=tr.omega_frd_rad_s[1], yawspeed=tr.omega_frd_rad_s[2],
             lat=int(round(lat * 1e7)), lon=int(round(lon * 1e7)), alt=int(round((self.home[2] - tr.pos_ned_m[2]) * 1000)),
             vx=int(round(v[0] * 100)), vy=int(round(v[1] * 100)), vz=int(round(v[2] * 100)),
             ind_airspeed=speed, true_airspeed=speed,
-            xacc=int(round(fx * mg)), yacc=int(round(fy * mg)), zacc=int(round(fz * mg)))
+            xacc=int(round(ax * 1000)), yacc=int(round(ay * 1000)), zacc=int(round(az * 1000)))
 
     def take_outbox(self) -> bytes:
         data, self._outbox = b"".join(self._outbox), []
@@ -228,6 +229,7 @@ class PlantLink:
             if msg_id in (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH) \
                     and interval == interval:
                 self.intervals_us[int(msg_id)] = int(interval)
+                self._next_due_us.pop(int(msg_id), None)
                 result = mavlink.MAV_RESULT_ACCEPTED
             else:
                 result = mavlink.MAV_RESULT_DENIED
