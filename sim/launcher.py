@@ -53,13 +53,14 @@ def port_free(port: int) -> bool:
 
 
 def wait_listening(port: int, proc: subprocess.Popen, timeout_s: float = 20.0) -> bool:
+    """Wait until the plant listens (its port can no longer be bound), without connecting to it:
+    a probe connection would count as a flight stack that came and went."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if proc.poll() is not None:
             return False
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return True
+        if not port_free(port):
+            return True
         time.sleep(0.05)
     return False
 
@@ -97,7 +98,9 @@ def main_command(
     gains: Annotated[str | None, typer.Option(help="Gain preset (without a scenario).")] = None,
     state: Annotated[str | None, typer.Option(help="State source (without a scenario).")] = None,
     duration: Annotated[float | None, typer.Option(help="Stop after S simulated seconds.")] = None,
-    out: Annotated[Path | None, typer.Option(help="With --duration: write metrics, time series, figures.")] = None,
+    out: Annotated[Path | None, typer.Option(help="With --duration or --run: write metrics, time series, figures.")] = None,
+    run_cmd: Annotated[str | None, typer.Option("--run", help="Run this command against the stack (e.g. a mission "
+                                                "script), then stop; exit with its code.")] = None,
 ) -> None:
     """Run plant and autopilot as two processes on the PX4 simulator MAVLink API."""
     from sim.cli import prepare_out_dir
@@ -109,8 +112,17 @@ def main_command(
         fail(f"--speed-factor must be positive, got {speed_factor}")
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         fail(f"--duration must be a positive number of seconds, got {duration}")
-    if out is not None and duration is None:
-        fail("--out needs --duration (the run must end to write its results)")
+    if out is not None and duration is None and run_cmd is None:
+        fail("--out needs --duration or --run (the run must end to write its results)")
+    if run_cmd is not None and duration is not None:
+        fail("give --run or --duration, not both")
+    run_argv = None
+    if run_cmd is not None:
+        import shlex
+
+        run_argv = shlex.split(run_cmd)
+        if not run_argv:
+            fail("--run needs a command")
     if viewer and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         fail("--viewer needs a display (DISPLAY is not set); run without --viewer, or under xvfb-run")
     sc = None
@@ -153,8 +165,11 @@ def main_command(
     if state is not None:
         ap_argv += ["--state", state]
     if duration is not None:
-        plant_argv += ["--duration", repr(duration), "--record", str(plant_rec)]
-        ap_argv += ["--duration", repr(duration), "--record", str(ap_rec)]
+        plant_argv += ["--duration", repr(duration)]
+        ap_argv += ["--duration", repr(duration)]
+    if out is not None:
+        plant_argv += ["--record", str(plant_rec)]
+        ap_argv += ["--record", str(ap_rec)]
 
     kids = Children()
     stopping = {"flag": False}
@@ -173,6 +188,26 @@ def main_command(
         print(f"amv-sitl: instance {instance}: simulator (plant) on TCP {port}; autopilot MAV_SYS_ID {instance + 1}; "
               f"ground links: MAVSDK/API udp://:{14540 + instance}, GCS udp://:14550", flush=True)
         ap = kids.start("autopilot", ap_argv)
+        if run_argv is not None:
+            try:
+                job = subprocess.Popen(run_argv, preexec_fn=_die_with_parent)
+            except OSError as e:
+                fail(f"cannot run {run_argv[0]!r}: {e.strerror or e}")
+            while job.poll() is None and not stopping["flag"]:
+                if plant.poll() is not None or ap.poll() is not None:
+                    print("amv-sitl: the stack stopped while the command ran", file=sys.stderr)
+                    job.terminate()
+                    break
+                time.sleep(0.05)
+            if job.poll() is None:
+                job.terminate()
+                job.wait(10)
+            rc = job.returncode if job.returncode is not None else 1
+            kids.stop()
+            if out is not None:
+                wr = write_results(plant_rec, ap_rec, out, time.perf_counter() - t0, sc)
+                rc = rc or wr
+            raise typer.Exit(rc)
         while not stopping["flag"]:
             if plant.poll() is not None and ap.poll() is not None:
                 break
