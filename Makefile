@@ -15,7 +15,10 @@ $(VENV)/.installed: pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $@
 
+# The main job: the paper's task flown by the full stack (plant and autopilot processes, the
+# MAVSDK mission script), then the paper's own experiment in-process with its printed gains.
 paper: setup
+	$(BIN)/amv-sitl --lockstep-max --out $(OUT)/paper_reach --run "$(BIN)/python missions/paper_reach.py"
 	$(BIN)/amv-sim paper --gains paper --inertia paper --state truth --duration 120 --out $(OUT)/paper
 	$(BIN)/amv-sim paper --gains tuned --inertia realistic --state estimated --duration 40 --out $(OUT)/tuned
 
@@ -24,6 +27,7 @@ test: setup
 
 bench: setup
 	$(BIN)/python bench/bench_inprocess.py
+	$(BIN)/python bench/bench_sitl.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache

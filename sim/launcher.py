@@ -99,6 +99,8 @@ def main_command(
     state: Annotated[str | None, typer.Option(help="State source (without a scenario).")] = None,
     duration: Annotated[float | None, typer.Option(help="Stop after S simulated seconds.")] = None,
     out: Annotated[Path | None, typer.Option(help="With --duration or --run: write metrics, time series, figures.")] = None,
+    params_file: Annotated[Path | None, typer.Option(help="Autopilot parameter file (default: one per instance "
+                                                   "under $XDG_STATE_HOME/amv).")] = None,
     run_cmd: Annotated[str | None, typer.Option("--run", help="Run this command against the stack (e.g. a mission "
                                                 "script), then stop; exit with its code.")] = None,
 ) -> None:
@@ -150,9 +152,11 @@ def main_command(
         ap_argv += ["--scenario", str(sc.path)]
     else:  # a PX4-style session: the real Pelican on the ground, tuned gains, parameters kept
         plant_argv += ["--preset", "realistic", "--keyframe", "ground"]
-        state_dir = Path(os.environ.get("XDG_STATE_HOME", Path.home() / ".local" / "state")) / "amv"
-        state_dir.mkdir(parents=True, exist_ok=True)
-        ap_argv += ["--params-file", str(state_dir / f"parameters-{instance}.params")]
+        if params_file is None:
+            state_dir = Path(os.environ.get("XDG_STATE_HOME", Path.home() / ".local" / "state")) / "amv"
+            state_dir.mkdir(parents=True, exist_ok=True)
+            params_file = state_dir / f"parameters-{instance}.params"
+        ap_argv += ["--params-file", str(params_file)]
     # Loss timeouts in sensor time, scaled as PX4's rcS does; lockstep-max has no fixed factor,
     # so it is given the highest it reaches here (about 30x).
     ap_argv += ["--speed-factor", "30" if lockstep_max else repr(speed_factor)]
