@@ -14,24 +14,14 @@ Scalar joint angles need no conversion: the arm's joint axis is +y FLU, i.e. -y 
 
 from __future__ import annotations
 
-from typing import TypeVar
-
-T = TypeVar("T")
-
-
-def flip_yz(x: T, y: T, z: T) -> tuple[T, T, T]:
-    """Apply C = diag(1, -1, -1): world <-> NED and FLU <-> FRD. Works on floats and arrays."""
-    return x, -y, -z  # type: ignore[operator]
-
 
 def vec_world_to_ned(v) -> tuple[float, float, float]:
-    """MuJoCo world (north, west, up) -> NED. Also NED -> world (C is an involution)."""
+    """MuJoCo world (north, west, up) -> NED, and body FLU -> FRD; also back (C is an involution).
+    Works elementwise on arrays."""
     return (v[0], -v[1], -v[2])
 
 
 vec_ned_to_world = vec_world_to_ned
-vec_flu_to_frd = vec_world_to_ned
-vec_frd_to_flu = vec_world_to_ned
 
 
 def quat_world_flu_to_ned_frd(q_wxyz) -> tuple[float, float, float, float]:

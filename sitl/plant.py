@@ -14,7 +14,6 @@ a joint torque in N m, clamped to the servo's limit.
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import mujoco
@@ -244,11 +243,3 @@ class Plant:
         fw = vec_world_to_ned(force_ned_n)
         self.data.xfrc_applied[self.model.body("pelican").id, :3] = fw
 
-
-def rotor_thrust_n(preset: VehiclePreset, cmd: float) -> float:
-    """Steady-state thrust for a normalized command (the linear rotor model)."""
-    return preset.rotor_thrust_max_n * min(max(cmd, 0.0), 1.0)
-
-
-def degrees(x: float) -> float:
-    return math.degrees(x)
