@@ -101,7 +101,7 @@ class Commander:
         b = R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | R.MAV_MODE_FLAG_STABILIZE_ENABLED
         if self.armed:
             b |= R.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.nav in ("TAKEOFF", "LOITER", "MISSION", "RTL", "LAND"):
+        if self.nav in ("TAKEOFF", "LOITER", "MISSION", "RTL", "LAND", "POSCTL"):
             b |= R.MAV_MODE_FLAG_AUTO_ENABLED | R.MAV_MODE_FLAG_GUIDED_ENABLED
         elif self.nav == "OFFBOARD":
             b |= R.MAV_MODE_FLAG_GUIDED_ENABLED
@@ -116,11 +116,12 @@ class Commander:
         return R.MAV_STATE_STANDBY
 
     def prearm_problems(self) -> list[str]:
+        """Why arming would be refused now (empty: SYS_STATUS reports PREARM_CHECK healthy)."""
         out = []
         if not self.core.state_valid:
             out.append("no valid position estimate")
-        if self.home is None and self.core.state_valid:
-            pass  # home is set at arming
+        if self.origin is None:
+            out.append("no global position origin yet")
         return out
 
     def ee_position(self) -> tuple[float, float, float] | None:
@@ -224,7 +225,8 @@ class Commander:
                           f"Unsupported mode {main}/{sub}")
         if nav in NEEDS_MANUAL_INPUT:
             return Result(R.MAV_RESULT_TEMPORARILY_REJECTED, f"Switching to {nav} denied: no manual control input")
-        return {"POSCTL": self.hold, "LOITER": self.hold, "TAKEOFF": self.takeoff, "LAND": self.land,
+        return {"POSCTL": lambda t: self.hold(t, "POSCTL"), "LOITER": self.hold, "TAKEOFF": self.takeoff,
+                "LAND": self.land,
                 "RTL": self.rtl, "MISSION": self.start_mission, "OFFBOARD": self.start_offboard}[nav](now_us)
 
     def hold(self, now_us: int, nav: str = "LOITER") -> Result:
