@@ -30,6 +30,7 @@ from autopilot.mavlink.sim_link import SimLink
 from autopilot.params import PRESETS, ParamError, ParamStore
 from autopilot.recording import AUTOPILOT_COLUMNS, autopilot_row
 from autopilot.scenario import ScenarioError, load_autopilot_scenario
+from autopilot.ulog import FlightLogger
 from clitools import fail, run_app
 
 SIM_BASE_PORT = 4560
@@ -138,6 +139,7 @@ def main_command(
     params_file: Annotated[Path | None, typer.Option(help="Load parameters from and save them to this file.")] = None,
     speed_factor: Annotated[float, typer.Option(help="The simulator's speed factor (scales loss timeouts).")] = 1.0,
     remote_host: Annotated[str, typer.Option(help="Host the ground links send to.")] = "127.0.0.1",
+    ulog_dir: Annotated[Path | None, typer.Option(help="Write a ULog per flight (arming to disarming) here.")] = None,
 ) -> None:
     """The onboard autopilot process."""
     if sim is not None and sensors is not None:
@@ -183,7 +185,7 @@ def main_command(
     if not (math.isfinite(speed_factor) and speed_factor >= 0):
         fail(f"--speed-factor must be >= 0, got {speed_factor}")
     sys.exit(fly(uri, params, state, targets, scenario is not None, duration, record, instance, timing, spin_us,
-                 ground, params_file, speed_factor, remote_host))
+                 ground, params_file, speed_factor, remote_host, ulog_dir))
 
 
 GROUND_PORTS = {"api": (14580, 14540), "gcs": (18570, 14550)}  # (local base, remote base) as PX4 SITL
@@ -203,7 +205,7 @@ def open_ground_socket(local_port: int) -> socket.socket:
 def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, duration_s: float | None,
         record: Path | None, instance: int, timing: Path | None = None, spin_us: float = 300.0,
         ground: bool = True, params_file: Path | None = None, speed_factor: float = 1.0,
-        remote_host: str = "127.0.0.1") -> int:
+        remote_host: str = "127.0.0.1", ulog_dir: Path | None = None) -> int:
     vehicle = Vehicle(params, state, system_id=instance + 1, params_file=params_file)
     for w in vehicle.load_warnings:
         log(f"parameters: {w}")
@@ -213,6 +215,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
         vehicle.commander.arm_in_air()
     recorder = Recorder(record, core)
     timer = LoopTimer(core, timing)
+    flight_log = FlightLogger(ulog_dir, vehicle)
     links = []
     if ground:
         for name, profile in (("api", "onboard"), ("gcs", "normal")):
@@ -226,6 +229,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
     def on_step(t_us: int, out) -> None:
         timer.after_step()
         recorder(t_us, out)
+        flight_log.after_step(t_us, out)
 
     stop = {"flag": False}
 
@@ -313,6 +317,9 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
     finally:
         recorder.write()
         timer.write()
+        flight_log.close()
+        for f in flight_log.files:
+            log(f"flight log {f}")
         for _, sock, _ in links:
             sock.close()
         if link is not None:

@@ -101,6 +101,8 @@ def main_command(
     out: Annotated[Path | None, typer.Option(help="With --duration or --run: write metrics, time series, figures.")] = None,
     params_file: Annotated[Path | None, typer.Option(help="Autopilot parameter file (default: one per instance "
                                                    "under $XDG_STATE_HOME/amv).")] = None,
+    ulog_dir: Annotated[Path | None, typer.Option(help="Onboard ULog per flight (default: OUT/ulog with --out, "
+                                                "else $XDG_STATE_HOME/amv/logs).")] = None,
     run_cmd: Annotated[str | None, typer.Option("--run", help="Run this command against the stack (e.g. a mission "
                                                 "script), then stop; exit with its code.")] = None,
 ) -> None:
@@ -157,6 +159,10 @@ def main_command(
             state_dir.mkdir(parents=True, exist_ok=True)
             params_file = state_dir / f"parameters-{instance}.params"
         ap_argv += ["--params-file", str(params_file)]
+    if ulog_dir is None:
+        ulog_dir = out / "ulog" if out is not None else (
+            Path(os.environ.get("XDG_STATE_HOME", Path.home() / ".local" / "state")) / "amv" / "logs")
+    ap_argv += ["--ulog-dir", str(ulog_dir)]
     # Loss timeouts in sensor time, scaled as PX4's rcS does; lockstep-max has no fixed factor,
     # so it is given the highest it reaches here (about 30x).
     ap_argv += ["--speed-factor", "30" if lockstep_max else repr(speed_factor)]
