@@ -10,6 +10,10 @@ import json
 import math
 import os
 import sys
+
+# MuJoCo picks its GL backend when it is imported, so a headless --video needs EGL chosen first.
+if "--video" in sys.argv[1:] and "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"
 from pathlib import Path
 from typing import Annotated
 
@@ -18,7 +22,7 @@ import typer
 from autopilot.core import STATE_SOURCES
 from autopilot.params import PRESETS as GAIN_PRESETS
 from autopilot.params import ParamError, ParamStore
-from clitools import fail, run_app
+from clitools import UserError, fail, run_app
 from sim.metrics import flight_metrics
 from sim.runner import PAPER_EE_TARGET_NED_M, RunConfig, RunResult, run
 from sitl.model.presets import PRESETS as VEHICLE_PRESETS
@@ -49,6 +53,16 @@ def _parse_sets(sets: list[str]) -> dict[str, float]:
         except ValueError:
             fail(f"--set {name}: {value!r} is not a number")
     return out
+
+
+def _video_path(video: Path | None) -> Path | None:
+    if video is None:
+        return None
+    if video.suffix.lower() != ".mp4":
+        fail(f"--video must name an .mp4 file, got {str(video)!r}")
+    if not video.parent.exists() or not os.access(video.parent, os.W_OK):
+        fail(f"cannot write video to {str(video)!r}: its folder does not exist or is not writable")
+    return video
 
 
 def prepare_out_dir(out: Path) -> Path:
@@ -83,18 +97,42 @@ def write_outputs(result: RunResult, out: Path, config: dict, title: str, figure
     return metrics
 
 
-def _progress_runner(cfg: RunConfig) -> RunResult:
+def _progress_runner(cfg: RunConfig, video: Path | None = None) -> RunResult:
     from rich.console import Console
 
+    hook = None
+    holder: dict = {}
+    if video is not None:
+        from sim.video import VideoRecorder
+
+        def record_frame(plant, t_us, target):
+            rec = holder.get("rec")
+            if rec is None:
+                try:
+                    rec = holder["rec"] = VideoRecorder(video, plant)
+                except Exception as e:  # no GL backend: say which, fail cleanly
+                    raise UserError(f"cannot render video ({type(e).__name__}: {e}); "
+                                    "set MUJOCO_GL=egl or osmesa") from None
+            rec(t_us, target)
+
+        hook = record_frame
     console = Console(stderr=True)
-    if not console.is_terminal:
-        return run(cfg)
+    try:
+        if not console.is_terminal:
+            return run(cfg, on_sample=hook)
+        return _run_with_bar(cfg, console, hook)
+    finally:
+        if holder.get("rec") is not None:
+            holder["rec"].close()
+
+
+def _run_with_bar(cfg: RunConfig, console, hook) -> RunResult:
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     with Progress(TextColumn("[bold]flying"), BarColumn(), TextColumn("{task.fields[t]:6.1f} s sim"),
                   TimeRemainingColumn(), console=console, transient=True) as bar:
         task = bar.add_task("fly", total=cfg.duration_s, t=0.0)
-        return run(cfg, progress=lambda t: bar.update(task, completed=t, t=t))
+        return run(cfg, progress=lambda t: bar.update(task, completed=t, t=t), on_sample=hook)
 
 
 @app.command()
@@ -108,6 +146,7 @@ def paper(
     noise: Annotated[bool, typer.Option("--noise/--no-noise", help="Sensor noise and bias.")] = True,
     figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write the PNG figures.")] = True,
     set_: Annotated[list[str], typer.Option("--set", help="Override a parameter: NAME=VALUE.")] = [],  # noqa: B006
+    video: Annotated[Path | None, typer.Option(help="Render the flight offscreen to this MP4.")] = None,
 ) -> None:
     """Fly the paper's task: EE from hover to (0.77587, 0.5, 1.3816) m in the paper's frame."""
     _choice("gain preset", gains, GAIN_PRESETS)
@@ -123,9 +162,10 @@ def paper(
     except ParamError as e:
         fail(str(e))
     out = prepare_out_dir(out)
+    video = _video_path(video)
     cfg = RunConfig(gains=gains, inertia=inertia, state=state, duration_s=duration, seed=seed, noise=noise,
                     param_overrides=overrides)
-    result = _progress_runner(cfg)
+    result = _progress_runner(cfg, video)
     config = {"task": "paper", "gains": gains, "inertia": inertia, "state": state, "duration_s": duration,
               "seed": seed, "noise": noise, "overrides": overrides,
               "ee_target_ned_m": list(PAPER_EE_TARGET_NED_M)}
@@ -139,6 +179,7 @@ def run_scenario(
     out: Annotated[Path, typer.Option("--out", help="Output directory (created if missing).")],
     duration: Annotated[float | None, typer.Option(help="Simulated seconds (default: the scenario's).")] = None,
     figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write the PNG figures.")] = True,
+    video: Annotated[Path | None, typer.Option(help="Render the flight offscreen to this MP4.")] = None,
 ) -> None:
     """Fly a scenario file in-process (the same file `amv-sitl --scenario` flies across processes)."""
     from sim.scenario import ScenarioError, load_scenario
@@ -150,8 +191,9 @@ def run_scenario(
     except ScenarioError as e:
         fail(str(e))
     out = prepare_out_dir(out)
+    video = _video_path(video)
     cfg = sc.run_config(duration)
-    result = _progress_runner(cfg)
+    result = _progress_runner(cfg, video)
     config = {"task": "scenario", "scenario": sc.name, "path": str(sc.path), "gains": cfg.gains,
               "inertia": cfg.inertia, "state": cfg.state, "duration_s": cfg.duration_s, "seed": cfg.seed,
               "noise": cfg.noise, "overrides": cfg.param_overrides, "path_kind": "in-process"}

@@ -73,7 +73,10 @@ class RunResult:
     ticks: int
 
 
-def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunResult:
+def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
+        on_sample: Callable[[Plant, int, object], None] | None = None) -> RunResult:
+    """Fly `cfg`. `progress(t_s)` is called about 100 times; `on_sample(plant, t_us, ee_target)`
+    after every sample (a video recorder, say)."""
     params = ParamStore(cfg.gains, cfg.param_overrides)
     sensors = replace(cfg.sensors or SensorConfig(), gps_enabled=cfg.gps, mocap_enabled=cfg.mocap)
     if not cfg.noise:
@@ -127,6 +130,9 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None) -> RunR
         elif s.joints is not None:
             core.on_joints(t_us, f32(s.joints.q_rad), f32(s.joints.qdot_rad_s))
         out = core.step(t_us)
+        if on_sample is not None:
+            tgt = bus.ee_target
+            on_sample(plant, t_us, tgt.pos_ned_m if tgt is not None else None)
         if out.saturated:
             sat_ticks += 1
             if k >= late_from:

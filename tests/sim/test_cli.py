@@ -66,3 +66,29 @@ def test_out_path_that_is_a_file_is_a_one_line_error(tmp_path, capsys):
     assert main(["paper", "--duration", "1", "--out", str(f / "sub")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "cannot create output directory" in err
+
+
+def test_video_renders_offscreen_to_an_mp4(tmp_path):
+    """--video: MuJoCo's renderer with no display (EGL), one frame per 1/30 s of flight."""
+    import subprocess
+    import sys
+
+    imageio = pytest.importorskip("imageio.v2")
+    out = tmp_path / "v"
+    out.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    env["MUJOCO_GL"] = "egl"
+    r = subprocess.run([sys.executable, "-m", "sim.cli", "paper", "--duration", "1", "--no-figures",
+                        "--out", str(out), "--video", str(out / "f.mp4")], env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    reader = imageio.get_reader(str(out / "f.mp4"))
+    frames = reader.count_frames()
+    assert 25 <= frames <= 35
+    frame = reader.get_data(frames // 2)
+    assert frame.shape == (480, 640, 3) and frame.std() > 5  # a rendered scene, not a blank frame
+
+
+def test_video_path_must_be_an_mp4(tmp_path, capsys):
+    assert main(["paper", "--duration", "1", "--out", str(tmp_path / "o"), "--video", str(tmp_path / "f.avi")]) == 2
+    assert "--video must name an .mp4 file" in capsys.readouterr().err
