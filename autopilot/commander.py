@@ -21,7 +21,6 @@ from mavlink_dialect import mavlink
 
 from autopilot.core import FlightCore
 from autopilot.geo import LocalOrigin
-from autopilot.kinematics import ee_pose, quat_to_rot
 from autopilot.params import ParamStore
 from autopilot.topics import EeTarget, PositionTarget
 
@@ -125,12 +124,7 @@ class Commander:
         return out
 
     def ee_position(self) -> tuple[float, float, float] | None:
-        """The actual end-effector position from the state estimate and the joints (NED)."""
-        st, js = self.core.bus.state, self.core.bus.joints
-        if st is None or js is None:
-            return None
-        p, _ = ee_pose(st.pos_ned_m, quat_to_rot(st.q_wxyz), js.q_rad, self.core.geom)
-        return (float(p[0]), float(p[1]), float(p[2]))
+        return self.core.ee_position_ned()
 
     # -- inputs ------------------------------------------------------------------------------
     def set_origin(self, origin: LocalOrigin) -> None:

@@ -23,6 +23,8 @@ from autopilot.estimation.estimator import G_M_S2, Estimator, TruthSource
 from autopilot.kinematics import (
     ArmGeometry,
     arm_gravity_moment_b,
+    ee_pose,
+    quat_to_rot,
     euler_rates_from_body_rates,
     gravity_frd,
     joint_gravity_torque,
@@ -369,6 +371,14 @@ class FlightCore:
     @property
     def state_valid(self) -> bool:
         return self.bus.state is not None
+
+    def ee_position_ned(self) -> tuple[float, float, float] | None:
+        """The end-effector position from the state estimate and the joint readings (NED m)."""
+        st, js = self.bus.state, self.bus.joints
+        if st is None or js is None:
+            return None
+        p, _ = ee_pose(st.pos_ned_m, quat_to_rot(st.q_wxyz), js.q_rad, self.geom)
+        return (float(p[0]), float(p[1]), float(p[2]))
 
     # -- the cycle ---------------------------------------------------------------------------
     def _run_estimator(self, now_us: int, dt_s: float) -> None:

@@ -215,7 +215,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
         vehicle.commander.arm_in_air()
     recorder = Recorder(record, core)
     timer = LoopTimer(core, timing)
-    flight_log = FlightLogger(ulog_dir, vehicle)
+    flight_log = FlightLogger(ulog_dir, core, params, lambda: vehicle.commander.nav)
     links = []
     if ground:
         for name, profile in (("api", "onboard"), ("gcs", "normal")):

@@ -85,14 +85,15 @@ class ULogWriter:
 
 class FlightLogger:
     """The process shell's logger: opens a ULog at arming, logs at `rate_hz` of sensor time,
-    closes it at disarming. Files go to `directory/flight_NNN.ulg`."""
+    closes it at disarming. Files go to `directory/flight_NNN.ulg`. `nav` names the flight mode
+    (the commander's; "LOITER" for a core flown without one, as by amv-sim)."""
 
     NAV_STATE = {"MANUAL": 0, "ALTCTL": 1, "POSCTL": 2, "MISSION": 3, "LOITER": 4, "RTL": 5,
                  "OFFBOARD": 14, "STABILIZED": 15, "TAKEOFF": 17, "LAND": 18}
 
-    def __init__(self, directory: Path | None, vehicle, rate_hz: float = 50.0):
+    def __init__(self, directory: Path | None, core, params, nav=lambda: "LOITER", rate_hz: float = 50.0):
         self.dir = Path(directory) if directory is not None else None
-        self.v = vehicle
+        self.core, self.params, self.nav = core, params, nav
         self.period_us = int(1e6 / rate_hz)
         self.writer: ULogWriter | None = None
         self._next_us = 0
@@ -102,7 +103,7 @@ class FlightLogger:
         n = 1
         while (self.dir / f"flight_{n:03d}.ulg").exists():
             n += 1
-        p = self.v.params
+        p = self.params
         from autopilot.params import PARAM_DEFS
 
         params = [(d.name, d.type, p[d.name]) for d in PARAM_DEFS]
@@ -114,7 +115,7 @@ class FlightLogger:
     def after_step(self, now_us: int, out) -> None:
         if self.dir is None:
             return
-        armed = self.v.core.armed
+        armed = self.core.armed
         if self.writer is None:
             if not armed:
                 return
@@ -126,19 +127,18 @@ class FlightLogger:
             return
         self._next_us = now_us + self.period_us
         w = self.writer
-        bus = self.v.core.bus
+        bus = self.core.bus
         st = bus.state
         if st is not None:
             w.log("vehicle_attitude", now_us, *st.q_wxyz)
             w.log("vehicle_local_position", now_us, *st.pos_ned_m, *st.vel_ned_m_s)
         sp = bus.attitude_sp
         if sp is not None:
-            t = sp.thrust_n / (4 * self.v.params["CA_ROT_TMAX_N"])
+            t = sp.thrust_n / (4 * self.params["CA_ROT_TMAX_N"])
             w.log("vehicle_attitude_setpoint", now_us, sp.roll_rad, sp.pitch_rad, sp.yaw_rad, 0.0, 0.0, -t)
         w.log("actuator_motors", now_us, *out.rotor_cmd, *([float("nan")] * 8))
-        c = self.v.commander
-        w.log("vehicle_status", now_us, self.NAV_STATE.get(c.nav, 4), 2 if armed else 1)
-        ee = c.ee_position()
+        w.log("vehicle_status", now_us, self.NAV_STATE.get(self.nav(), 4), 2 if armed else 1)
+        ee = self.core.ee_position_ned()
         if ee is not None:
             t = bus.ee_target
             nan3 = (float("nan"),) * 3

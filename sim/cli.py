@@ -147,6 +147,7 @@ def paper(
     figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write the PNG figures.")] = True,
     set_: Annotated[list[str], typer.Option("--set", help="Override a parameter: NAME=VALUE.")] = [],  # noqa: B006
     video: Annotated[Path | None, typer.Option(help="Render the flight offscreen to this MP4.")] = None,
+    ulog: Annotated[bool, typer.Option("--ulog/--no-ulog", help="Also write the onboard ULog (DIR/ulog).")] = False,
 ) -> None:
     """Fly the paper's task: EE from hover to (0.77587, 0.5, 1.3816) m in the paper's frame."""
     _choice("gain preset", gains, GAIN_PRESETS)
@@ -164,7 +165,7 @@ def paper(
     out = prepare_out_dir(out)
     video = _video_path(video)
     cfg = RunConfig(gains=gains, inertia=inertia, state=state, duration_s=duration, seed=seed, noise=noise,
-                    param_overrides=overrides)
+                    param_overrides=overrides, ulog_dir=out / "ulog" if ulog else None)
     result = _progress_runner(cfg, video)
     config = {"task": "paper", "gains": gains, "inertia": inertia, "state": state, "duration_s": duration,
               "seed": seed, "noise": noise, "overrides": overrides,

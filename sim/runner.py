@@ -9,6 +9,7 @@ from __future__ import annotations
 import struct
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -16,6 +17,7 @@ import numpy as np
 from autopilot.core import FlightCore
 from autopilot.params import ParamStore
 from autopilot.recording import AUTOPILOT_COLUMNS, autopilot_row
+from autopilot.ulog import FlightLogger
 from autopilot.topics import EeTarget
 from sitl.frames import vec_world_to_ned
 from sim.record import merge
@@ -61,6 +63,7 @@ class RunConfig:
     sensors: SensorConfig | None = None  # None: the defaults (noise on unless `noise` is False)
     gps: bool = True
     mocap: bool = True
+    ulog_dir: Path | None = None  # write the onboard ULog of the flight here
 
 
 @dataclass
@@ -90,6 +93,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
     core = FlightCore(params, cfg.state)
     core.arm()
     tau_max, servo_max = params["AM_TAU_MAX_NM"], plant.servo_torque_max_nm
+    flight_log = FlightLogger(cfg.ulog_dir, core, params) if cfg.ulog_dir is not None else None
     events = sorted(cfg.targets, key=lambda e: e.time_s)
     step_us = plant.step_us
     n_ticks = int(round(cfg.duration_s * 1e6 / step_us))
@@ -130,6 +134,8 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
         elif s.joints is not None:
             core.on_joints(t_us, f32(s.joints.q_rad), f32(s.joints.qdot_rad_s))
         out = core.step(t_us)
+        if flight_log is not None:
+            flight_log.after_step(t_us, out)
         if on_sample is not None:
             tgt = bus.ee_target
             on_sample(plant, t_us, tgt.pos_ned_m if tgt is not None else None)
@@ -148,6 +154,8 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
         plant.apply(f32(out.rotor_cmd), [x * servo_max for x in f32([t / tau_max for t in out.joint_tau_nm])])
         plant.advance()
     wall = time.perf_counter() - t_wall
+    if flight_log is not None:
+        flight_log.close()
     record = merge(plant_rows[:row], ap_rows[:row])
     return RunResult(record, n_ticks * step_us * 1e-6, wall, sat_ticks / (n_ticks + 1),
                      sat_late / max(1, n_ticks + 1 - late_from), n_ticks + 1)

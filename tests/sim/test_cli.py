@@ -92,3 +92,16 @@ def test_video_renders_offscreen_to_an_mp4(tmp_path):
 def test_video_path_must_be_an_mp4(tmp_path, capsys):
     assert main(["paper", "--duration", "1", "--out", str(tmp_path / "o"), "--video", str(tmp_path / "f.avi")]) == 2
     assert "--video must name an .mp4 file" in capsys.readouterr().err
+
+
+def test_ulog_of_an_in_process_run_reads_in_pyulog(tmp_path):
+    """amv-sim --ulog writes the same onboard ULog as the autopilot process."""
+    pyulog = pytest.importorskip("pyulog")
+    out = tmp_path / "u"
+    assert main(["paper", "--duration", "2", "--no-figures", "--ulog", "--out", str(out)]) == 0
+    log = pyulog.ULog(str(out / "ulog" / "flight_001.ulg"))
+    pos = log.get_dataset("vehicle_local_position").data
+    assert len(pos["timestamp"]) >= 90  # 50 Hz for 2 s
+    assert pos["z"][0] == pytest.approx(-2.0, abs=1e-3)  # the hover keyframe, NED
+    ee = log.get_dataset("end_effector_state").data
+    assert ee["target[1]"][0] == pytest.approx(-0.5)
