@@ -255,15 +255,32 @@ class Commander:
         self._enter("TAKEOFF")
         return ACCEPTED
 
-    def land(self, now_us: int) -> Result:
+    def land(self, now_us: int, at_ne: tuple[float, float] | None = None) -> Result:
+        """Descend at MPC_LAND_SPEED above `at_ne` (default: here) until the land detector sees
+        the ground. The reference moves down as a constant-speed ramp (`_descend`), so the
+        vehicle keeps descending until it touches down."""
         if self.armed and not self.landed:
             n, e, d = self._pos()
+            if at_ne is not None:
+                n, e = at_ne
             self.core.set_attitude_override(None)
-            self.core.set_position_target(PositionTarget((n, e, d + 50.0), self._yaw(), self.params["MPC_LAND_SPEED"]))
+            self._descent_d = d
+            self.core.set_position_target(PositionTarget((n, e, d), self._yaw()))
             self.landed_state = R.MAV_LANDED_STATE_LANDING
             self._land_still_since = None
         self._enter("LAND")
         return ACCEPTED
+
+    def _descend(self, dt_s: float) -> None:
+        """One step of the landing ramp: move the reference down, at most 0.5 m below the vehicle
+        (so it cannot run away while the vehicle sits on something)."""
+        t = self.core.bus.position_target
+        st = self.core.bus.state
+        if t is None or st is None:
+            return
+        d = min(self._descent_d + self.params["MPC_LAND_SPEED"] * dt_s, st.pos_ned_m[2] + 0.5)
+        self._descent_d = d
+        self.core.set_position_target(PositionTarget((t.pos_ned_m[0], t.pos_ned_m[1], d), t.yaw_rad))
 
     def rtl(self, now_us: int) -> Result:
         if self.home is None:
@@ -355,15 +372,28 @@ class Commander:
             if self.ee_target_problem(sp.data) is None:
                 core.set_ee_target(sp.data)
         elif sp.kind == "velocity":
-            core.set_attitude_override(None)
-            # velocity setpoints move the position reference (dt = one setpoint period, ~50 ms)
-            n, e, d = (core.bus.position_target.pos_ned_m if core.bus.position_target else self._pos())
-            vn, ve, vd = sp.data
-            core.set_position_target(PositionTarget((n + vn * 0.05, e + ve * 0.05, d + vd * 0.05), yaw))
+            core.set_attitude_override(None)  # the reference is moved at this velocity by update()
+            if core.bus.position_target is None:
+                core.set_position_target(PositionTarget(self._pos(), yaw))
         else:
             core.set_attitude_override(None)
             if self.geofence_violation(sp.data) is None:
                 core.set_position_target(PositionTarget(tuple(sp.data), yaw))
+
+    def offboard_position_reference(self) -> tuple[float, float, float]:
+        """Where the position reference is now (for setpoints that leave some axes alone)."""
+        t = self.core.bus.position_target
+        return tuple(t.pos_ned_m) if t is not None else self._pos()
+
+    def _offboard_velocity_step(self, dt_s: float) -> None:
+        sp = self.offboard
+        t = self.core.bus.position_target
+        if sp is None or sp.kind != "velocity" or t is None:
+            return
+        vn, ve, vd = sp.data
+        n, e, d = t.pos_ned_m
+        yaw = sp.yaw_rad if math.isfinite(sp.yaw_rad) else t.yaw_rad
+        self.core.set_position_target(PositionTarget((n + vn * dt_s, e + ve * dt_s, d + vd * dt_s), yaw))
 
     # -- validation --------------------------------------------------------------------------
     def _altitude_ok(self, d_m: float) -> bool:
@@ -404,15 +434,18 @@ class Commander:
         self._now_us = now_us
         if self._last_update_us is not None and now_us - self._last_update_us < 20_000:
             return self._take_events()
+        dt_s = 0.02 if self._last_update_us is None else min((now_us - self._last_update_us) * 1e-6, 0.1)
         self._last_update_us = now_us
         st = self.core.bus.state
+        if self.nav == "OFFBOARD" and self.armed and self._offboard_fresh(now_us):
+            self._offboard_velocity_step(dt_s)
         if st is not None:
             if self.nav == "TAKEOFF" and self.armed and abs(st.pos_ned_m[2] - self._takeoff_d) < 0.1:
                 self.landed_state = R.MAV_LANDED_STATE_IN_AIR
                 self.events.say(R.MAV_SEVERITY_INFO, "Takeoff complete")
                 self._enter("LOITER")
             elif self.nav == "LAND" and self.armed and not self.landed:
-                self._detect_landing(now_us, st)
+                self._detect_landing(now_us, st, dt_s)
             elif self.nav == "RTL" and self.armed and not self.landed:
                 self._rtl_step(now_us, st)
             elif self.nav == "MISSION" and self.armed and self.navigator is not None:
@@ -428,7 +461,10 @@ class Commander:
         ev, self.events = self.events, Events()
         return ev
 
-    def _detect_landing(self, now_us: int, st) -> None:
+    def _detect_landing(self, now_us: int, st, dt_s: float = 0.02) -> None:
+        """While descending: landed when the vehicle has stopped (vertical speed below 0.1 m/s)
+        for a second although the reference keeps going down."""
+        self._descend(dt_s)
         still = abs(st.vel_ned_m_s[2]) < 0.1 and math.hypot(st.vel_ned_m_s[0], st.vel_ned_m_s[1]) < 0.3
         if not still:
             self._land_still_since = None
@@ -468,7 +504,7 @@ class Commander:
             self._rtl_phase = "land"
             self.events.say(R.MAV_SEVERITY_INFO, "Return: landing at home")
             nav_before = self.nav
-            self.land(now_us)
+            self.land(now_us, at_ne=(self.home[0], self.home[1]))
             self.nav = nav_before  # PX4 reports RTL until landed
             self.events.mode_changed = False
         elif phase == "land":

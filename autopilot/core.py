@@ -96,7 +96,7 @@ class ReferenceShell:
         if bus.joint_target is not None:
             self._hold_q = bus.joint_target
         t = bus.position_target
-        if t is not self._body_target:
+        if t != self._body_target:
             start = self._body_pos or list(st.pos_ned_m)
             self._body_from, self._body_to = start, list(t.pos_ned_m)
             self._body_t0_us = now_us
@@ -132,7 +132,7 @@ class ReferenceShell:
             self.started = True
             if bus.ee_target is None:
                 bus.ee_target = EeTarget(tuple(p.tolist()), ypr[0], ypr[1])
-        if bus.ee_target is not self._target:
+        if bus.ee_target != self._target:  # by value: a re-sent target continues its path
             self._start_path(now_us, bus.ee_target)
         x, v = min_jerk(self._path_from, self._path_to, (now_us - self._path_t0_us) * 1e-6, self._path_T_s)
         self._desired = x
@@ -279,9 +279,11 @@ class FlightCore:
     def reset(self) -> None:
         """Rebuild the controllers (integrators, CLIK, paths) from the current parameters; the
         estimator and its state are kept."""
-        ee, pos = self.bus.ee_target, self.bus.position_target
+        b = self.bus
+        kept = (b.ee_target, b.position_target, b.joint_target, b.attitude_override)
         self._build(keep_estimator=True)
-        self.bus.ee_target, self.bus.position_target = ee, pos
+        b = self.bus
+        b.ee_target, b.position_target, b.joint_target, b.attitude_override = kept
 
     def apply_params(self) -> None:
         """Take new gains and limits in flight without resetting any state (PX4's parameter

@@ -182,7 +182,7 @@ class Navigator:
         if self._phase == "going_to_land":
             here = st.pos_ned_m
             if math.hypot(here[0] - self._target[0], here[1] - self._target[1]) <= p["NAV_ACC_RAD"]:
-                commander.land(now_us)
+                commander.land(now_us, at_ne=(self._target[0], self._target[1]))
                 commander.nav = "MISSION"
                 self._phase = "landing"
             return

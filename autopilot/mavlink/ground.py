@@ -30,6 +30,8 @@ from autopilot.topics import EeTarget
 
 M = mavlink
 RETRY_WINDOW_US = 1_000_000
+# Commands PX4 accepts when sent to every system (evaluate_target_ok): capability requests only.
+BROADCAST_COMMANDS = (M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, M.MAV_CMD_REQUEST_PROTOCOL_VERSION)
 GCS_TYPES = (M.MAV_TYPE_GCS,)
 # SET_POSITION_TARGET type_mask bits
 POS_IGNORE = 0b111
@@ -51,7 +53,21 @@ class Link:
 
 
 def statustext(severity: int, text: str):
-    return M.MAVLink_statustext_message(severity=severity, text=text[:50].encode())
+    """A STATUSTEXT; a text longer than the 50-byte field is split into chunks when sent."""
+    msg = M.MAVLink_statustext_message(severity=severity, text=text[:50].encode())
+    msg.full_text = text
+    return msg
+
+
+def _chunks(msg, text_id: int) -> list:
+    """MAVLink 2 long STATUSTEXT: the same id on every chunk, chunk_seq counting up, ended by a
+    chunk shorter than 50 bytes (an empty one if the text fills the last chunk exactly)."""
+    data = msg.full_text.encode()[: 50 * 255]
+    parts = [data[i:i + 50] for i in range(0, len(data), 50)]
+    if len(parts[-1]) == 50:
+        parts.append(b"")
+    return [M.MAVLink_statustext_message(severity=msg.severity, text=p, id=text_id, chunk_seq=k)
+            for k, p in enumerate(parts)]
 
 
 class GroundLinks:
@@ -61,7 +77,7 @@ class GroundLinks:
         self.links: list[Link] = []
         self._recent: dict[tuple, tuple[int, Result]] = {}  # (sender, command, params) -> (time, result)
         self._broadcast: list = []
-        self._last_reached_sent: int | None = None
+        self._text_id = 0
 
     def add_link(self, name: str, profile: str) -> Link:
         link = Link(name, profile, Codec(self.v.system_id, self.v.component_id))
@@ -80,10 +96,12 @@ class GroundLinks:
                 replies = [statustext(M.MAV_SEVERITY_ERROR, f"rejected {msg.get_type()}: {type(e).__name__}")]
             link.outbox.extend(r for r in replies if r is not None)
 
-    def _for_us(self, msg) -> bool:
+    def _for_us(self, msg, broadcast_ok: bool = False) -> bool:
+        """Addressed to this vehicle; broadcasts (target system 0) only where `broadcast_ok`
+        (PX4 takes them for a few requests only, never for actions)."""
         ts = getattr(msg, "target_system", 0)
         tc = getattr(msg, "target_component", 0)
-        return ts in (0, self.v.system_id) and tc in (0, self.v.component_id)
+        return (ts == self.v.system_id or (ts == 0 and broadcast_ok)) and tc in (0, self.v.component_id)
 
     def _dispatch(self, link: Link, msg, now_us: int) -> list:
         mid = msg.get_msgId()
@@ -102,7 +120,7 @@ class GroundLinks:
                 return [M.MAVLink_timesync_message(tc1=now_us * 1000, ts1=msg.ts1)]
             return []
         if mid in (M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT):
-            if not self._for_us(msg):
+            if not self._for_us(msg, broadcast_ok=msg.command in BROADCAST_COMMANDS):
                 return []
             return self._command(link, msg, now_us)
         if mid == M.MAVLINK_MSG_ID_SET_MODE:
@@ -120,6 +138,9 @@ class GroundLinks:
             return self._offboard(msg, now_us)
         out = v.params_service.handle(msg, now_us)
         if out:
+            if mid == M.MAVLINK_MSG_ID_PARAM_SET:  # a change is announced on every link, as PX4 does
+                self._broadcast.extend(m for m in out if m.get_msgId() == M.MAVLINK_MSG_ID_PARAM_VALUE)
+                return [m for m in out if m.get_msgId() != M.MAVLINK_MSG_ID_PARAM_VALUE]
             return out
         return v.missions.handle(msg, now_us)
 
@@ -137,7 +158,9 @@ class GroundLinks:
         else:
             result = self._execute(msg.command, params, is_int, getattr(msg, "frame", None), now_us, extra)
             self._recent = {k: t for k, t in self._recent.items() if now_us - t[0] <= RETRY_WINDOW_US}
-            self._recent[key] = (now_us, result)
+            if result.result in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_IN_PROGRESS):
+                # Only what was executed is remembered: a refusal did nothing, so a retry is a new try.
+                self._recent[key] = (now_us, result)
         ack = M.MAVLink_command_ack_message(command=msg.command, result=result.result, progress=0, result_param2=0,
                                             target_system=msg.get_srcSystem(), target_component=msg.get_srcComponent())
         out = extra + [ack]
@@ -188,7 +211,7 @@ class GroundLinks:
                 return Result(M.MAV_RESULT_DENIED, f"set mission current: {seq} out of range")
             return ACCEPTED
         if cmd == M.MAV_CMD_DO_SET_ACTUATOR:
-            if p[6] == p[6] and int(p[6]) != 0:
+            if math.isinf(p[6]) or (p[6] == p[6] and int(p[6]) != 0):
                 return Result(M.MAV_RESULT_DENIED, "set actuator: only actuator set 0 (the arm: p1, p2)")
             return c.set_joints(now_us, p[0], p[1])
         if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
@@ -203,8 +226,9 @@ class GroundLinks:
             pos = self._ee_position(p[4], p[5], p[6], is_int, frame)
             if isinstance(pos, Result):
                 return pos
-            pitch = math.radians(p[2]) if math.isfinite(p[2]) else 0.0
-            yaw = math.radians(p[3]) if math.isfinite(p[3]) else 0.0
+            cur = v.core.bus.ee_target  # NaN keeps the current pitch / yaw, as the dialect says
+            pitch = math.radians(p[2]) if math.isfinite(p[2]) else (cur.pitch_rad if cur else 0.0)
+            yaw = math.radians(p[3]) if math.isfinite(p[3]) else (cur.yaw_rad if cur else v.commander._yaw())
             return c.ee_goto(now_us, EeTarget(pos, yaw, pitch))
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._set_interval(p[0], p[1], now_us)
@@ -253,6 +277,8 @@ class GroundLinks:
         mid = int(msg_id)
         if mid not in self.telemetry.builders:
             return Result(M.MAV_RESULT_DENIED, f"set message interval: message {mid} not streamed")
+        if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
+            return Result(M.MAV_RESULT_DENIED, "set message interval: HEARTBEAT is always 1 Hz")
         for link in self.links:  # PX4 applies it to the link the request came on; ours share settings
             if interval < 0:
                 link.intervals_us.pop(mid, None)
@@ -324,7 +350,10 @@ class GroundLinks:
             if msg.coordinate_frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_NED):
                 return [statustext(M.MAV_SEVERITY_WARNING, f"Offboard: frame {msg.coordinate_frame} not supported")]
             if mask & POS_IGNORE != POS_IGNORE:
-                kind, data = "position", (msg.x, msg.y, msg.z)
+                # Honour the mask, not the values: an ignored axis keeps the current target.
+                here = c.offboard_position_reference()
+                data = tuple(here[i] if mask & (1 << i) else (msg.x, msg.y, msg.z)[i] for i in range(3))
+                kind = "position"
             elif mask & VEL_IGNORE != VEL_IGNORE:
                 vel = (msg.vx, msg.vy, msg.vz)
                 if msg.coordinate_frame == M.MAV_FRAME_BODY_NED:
@@ -371,6 +400,13 @@ class GroundLinks:
                         msgs.append(m)
             if msgs:
                 pack = link.codec.pack
-                out[link] = b"".join(pack(m) for m in msgs)
+                frames = []
+                for m in msgs:
+                    if len(getattr(m, "full_text", "")) > 50:
+                        self._text_id = self._text_id % 65535 + 1
+                        frames.extend(pack(c) for c in _chunks(m, self._text_id))
+                    else:
+                        frames.append(pack(m))
+                out[link] = b"".join(frames)
         self._broadcast = []
         return out
