@@ -11,7 +11,7 @@ def test_a_long_text_is_split_into_chunks_that_join_back():
     assert [p.chunk_seq for p in parts] == list(range(len(parts)))
     assert {p.id for p in parts} == {7}
     assert all(len(p.text) == 50 for p in parts[:-1]) and len(parts[-1].text) < 50
-    assert b"".join(p.text for p in parts).decode() == text
+    assert "".join(p.text if isinstance(p.text, str) else p.text.decode() for p in parts) == text
 
 
 def test_a_text_of_exactly_fifty_bytes_ends_with_an_empty_chunk():
