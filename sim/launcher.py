@@ -263,7 +263,8 @@ def write_results(plant_rec: Path, ap_rec: Path, out: Path, wall_s: float, sc) -
                        float(np.mean(sat[late])) if late.any() else 0.0, len(sat))
     config = {"task": "scenario" if sc else "sitl", "scenario": sc.name if sc else None,
               "path_kind": "two processes, lockstep", "note": "saturation fractions from 100 Hz records"}
-    m = write_outputs(result, out, config, f"scenario {sc.name if sc else ''} (two processes)")
+    m = write_outputs(result, out, config, f"scenario {sc.name} (two processes)" if sc else
+                      "flight (two processes: amv-plant + amv-autopilot)")
     from sim.cli import _print_summary
 
     _print_summary(m, out)

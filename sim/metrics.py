@@ -24,15 +24,24 @@ def _finite_or_none(x: float) -> float | None:
     return float(x) if x is not None and math.isfinite(x) else None
 
 
+def _last_finite(x: np.ndarray) -> float | None:
+    ok = np.nonzero(np.isfinite(x))[0]
+    return float(x[ok[-1]]) if len(ok) else None
+
+
 def flight_metrics(record: dict[str, np.ndarray], window_s: float = 10.0) -> dict[str, float | None]:
+    """`ee_pos_err_m` and `ee_att_err_rad` are the last values while an end-effector target was
+    active (the end of the run for the paper's task; the end of the EE phase for a mission)."""
     t = record["time_s"]
     e = record["ee_pos_err_m"]
     a = record["ee_att_err_rad"]
     tilt = np.degrees(np.arccos(np.clip(np.cos(record["quad_roll_rad"]) * np.cos(record["quad_pitch_rad"]), -1, 1)))
-    last = t >= t[-1] - window_s
+    ok = np.nonzero(np.isfinite(e))[0]
+    t_end = t[ok[-1]] if len(ok) else t[-1]
+    last = (t >= t_end - window_s) & (t <= t_end)
     return {
-        "ee_pos_err_m": _finite_or_none(e[-1]),
-        "ee_att_err_rad": _finite_or_none(a[-1]),
+        "ee_pos_err_m": _last_finite(e),
+        "ee_att_err_rad": _last_finite(a),
         "t_settle_1cm_s": settle_time_s(t, e, 0.01),
         "t_settle_1mm_s": settle_time_s(t, e, 0.001),
         "ee_pos_err_mean_last_m": _finite_or_none(float(np.nanmean(e[last]))),
