@@ -46,10 +46,14 @@ async def main() -> None:
     say("uploading: takeoff 2 m, end-effector waypoint, land")
     await mission.upload_mission(mission_items(args.hold, 0.002))
     latest: dict = {}
+    errors: list[tuple[int, float]] = []  # (time_usec, position_error) while a target is active
 
     async def watch_ee():
         async for s in ee_states(system):
             latest.update(s)
+            err = s.get("position_error")
+            if err is not None and err == err:
+                errors.append((s["time_usec"], err))
 
     watcher = asyncio.create_task(watch_ee())
     action, telemetry = await ready_and_armed(system)
@@ -58,15 +62,19 @@ async def main() -> None:
     final_mm = None
     async for p in mission.subscribe_mission_progress():
         say(f"mission item {p.current}/{p.total}")
-        if p.current == 1 and "position_error" in latest:
-            pass
         if p.current >= 2:  # the end-effector waypoint is done: its hold ended now
             err = latest.get("position_error")
             final_mm = None if err is None or err != err else err * 1000.0
             break
     if final_mm is None:
         raise MissionFailed("no end-effector state received")
-    say(f"final end-effector error {final_mm:.3f} mm at NED {tuple(round(x, 4) for x in latest['position'])}")
+    # One sample jitters by about a millimetre with the sensor noise: the mean over the last 5 s
+    # of the hold is the number to compare with a log of the same flight.
+    t_end = errors[-1][0] if errors else 0
+    window = [e for t, e in errors if t >= t_end - 5_000_000]
+    mean_mm = 1000.0 * sum(window) / len(window) if window else float("nan")
+    say(f"final end-effector error {final_mm:.3f} mm (mean of the last 5 s: {mean_mm:.3f} mm) "
+        f"at NED {tuple(round(x, 4) for x in latest['position'])}")
     await wait_until(telemetry.subscribe_armed(), lambda a: not a, 90, "the landing and disarm")
     watcher.cancel()
     say("landed and disarmed")
