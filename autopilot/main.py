@@ -31,7 +31,7 @@ from autopilot.params import PRESETS, ParamError, ParamStore
 from autopilot.recording import AUTOPILOT_COLUMNS, autopilot_row
 from autopilot.scenario import ScenarioError, load_autopilot_scenario
 from autopilot.ulog import FlightLogger
-from clitools import fail, run_app
+from clitools import fail, parse_param_sets, run_app
 
 SIM_BASE_PORT = 4560
 AIDS = {"mocap": 0, "gps": 1}
@@ -107,19 +107,6 @@ class Recorder:
                 np.save(f, np.array(self.rows, dtype=float).reshape(-1, len(AUTOPILOT_COLUMNS)))
 
 
-def _parse_sets(sets: list[str]) -> dict[str, float]:
-    out = {}
-    for item in sets:
-        name, sep, value = item.partition("=")
-        if not sep:
-            fail(f"--set expects NAME=VALUE, got {item!r}")
-        try:
-            out[name.strip().upper()] = float(value)
-        except ValueError:
-            fail(f"--set {name}: {value!r} is not a number")
-    return out
-
-
 @app.command()
 def main_command(
     sim: Annotated[str | None, typer.Option("--sim", help="Simulator link URI (default tcp:127.0.0.1:4560+I).")] = None,
@@ -152,7 +139,7 @@ def main_command(
         uri = parse_uri(uri_text)
     except EndpointError as e:
         fail(str(e))
-    overrides = _parse_sets(set_)
+    overrides = parse_param_sets(set_)
     targets = ()
     if scenario is not None:
         if not is_sim:

@@ -22,6 +22,20 @@ def fail(message: str) -> None:
     raise UserError(message)
 
 
+def parse_param_sets(items: list[str]) -> dict[str, float]:
+    """`--set NAME=VALUE` options as {NAME: value}; a malformed item is a one-line UserError."""
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep:
+            fail(f"--set expects NAME=VALUE, got {item!r}")
+        try:
+            out[name.strip().upper()] = float(value)
+        except ValueError:
+            fail(f"--set {name}: {value!r} is not a number")
+    return out
+
+
 def run_app(app: typer.Typer, prog: str, argv: list[str] | None = None) -> int:
     try:
         rv = app(args=argv, prog_name=prog, standalone_mode=False)

@@ -22,7 +22,7 @@ import typer
 from autopilot.core import STATE_SOURCES
 from autopilot.params import PRESETS as GAIN_PRESETS
 from autopilot.params import ParamError, ParamStore
-from clitools import UserError, fail, run_app
+from clitools import UserError, fail, parse_param_sets, run_app
 from sim.metrics import flight_metrics
 from sim.runner import PAPER_EE_TARGET_NED_M, RunConfig, RunResult, run
 from sitl.model.presets import PRESETS as VEHICLE_PRESETS
@@ -40,19 +40,6 @@ def _choice(name: str, value: str, choices) -> str:
     if value not in choices:
         fail(f"unknown {name} {value!r} (choose from {', '.join(choices)})")
     return value
-
-
-def _parse_sets(sets: list[str]) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for item in sets:
-        name, sep, value = item.partition("=")
-        if not sep:
-            fail(f"--set expects NAME=VALUE, got {item!r}")
-        try:
-            out[name.strip().upper()] = float(value)
-        except ValueError:
-            fail(f"--set {name}: {value!r} is not a number")
-    return out
 
 
 def _video_path(video: Path | None) -> Path | None:
@@ -157,7 +144,7 @@ def paper(
         fail(f"--duration must be a positive number of seconds, got {duration}")
     if seed < 0:
         fail(f"--seed must be >= 0, got {seed}")
-    overrides = _parse_sets(set_)
+    overrides = parse_param_sets(set_)
     try:
         ParamStore(gains, overrides)
     except ParamError as e:
