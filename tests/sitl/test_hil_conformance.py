@@ -489,7 +489,8 @@ def _z(steps) -> float:
 
 
 def test_full_thrust_climbs(make_server):
-    srv = make_server()
+    # wait_first_actuator: no freewheel samples to race the first reply on a loaded machine
+    srv = make_server(wait_first_actuator=True)
     c = Px4Client(srv.port)
     try:
         c.hello()
