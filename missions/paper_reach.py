@@ -63,8 +63,9 @@ async def main() -> None:
     async for p in mission.subscribe_mission_progress():
         say(f"mission item {p.current}/{p.total}")
         if p.current >= 2:  # the end-effector waypoint is done: its hold ended now
-            err = latest.get("position_error")
-            final_mm = None if err is None or err != err else err * 1000.0
+            # The last error while the target was active: by the time this progress callback runs,
+            # a newer END_EFFECTOR_STATE (landing: no target, NaN error) may already be in `latest`.
+            final_mm = errors[-1][1] * 1000.0 if errors else None
             break
     if final_mm is None:
         raise MissionFailed("no end-effector state received")
