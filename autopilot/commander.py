@@ -85,6 +85,7 @@ class Commander:
         self._now_us = 0
         self._last_update_us: int | None = None
         self._ee_target: EeTarget | None = None
+        self._tilt_since: int | None = None
 
     # -- state the links report -------------------------------------------------------------
     @property
@@ -512,6 +513,19 @@ class Commander:
 
     def _failsafes(self, now_us: int) -> None:
         p = self.params
+        st = self.core.bus.state
+        if self.armed and st is not None:
+            r_lim, p_lim = math.radians(p["FD_FAIL_R"]), math.radians(p["FD_FAIL_P"])
+            if (r_lim > 0 and abs(st.roll_rad) > r_lim) or (p_lim > 0 and abs(st.pitch_rad) > p_lim):
+                if self._tilt_since is None:
+                    self._tilt_since = now_us
+                elif now_us - self._tilt_since > 300_000:  # PX4's FD_FAIL_R_TTRI default
+                    self.core.disarm()
+                    self._failsafe = True
+                    self.events.say(R.MAV_SEVERITY_EMERGENCY, "Attitude failure detected: motors off")
+                    self.events.mode_changed = True
+            else:
+                self._tilt_since = None
         if self.armed and not self.landed and self._gcs_last_us is not None and not self._gcs_lost \
                 and now_us - self._gcs_last_us > p["COM_DL_LOSS_T"] * 1e6:
             self._gcs_lost = True

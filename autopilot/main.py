@@ -163,6 +163,7 @@ def main_command(
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         fail(f"--duration must be a positive number of seconds, got {duration}")
     overrides.setdefault("EST_AID", AIDS[aid])
+    overrides["MAV_SYS_ID"] = instance + 1  # PX4 SITL: MAV_SYS_ID = instance + 1
     try:
         params = ParamStore(gains, overrides)
     except ParamError as e:

@@ -48,6 +48,7 @@ class Navigator:
         self._phase = "idle"
         self._hold_until_us: int | None = None
         self._cruise: float | None = None
+        self._within_since: int | None = None
 
     def has_mission(self) -> bool:
         return bool(self._items())
@@ -276,9 +277,16 @@ class Navigator:
         if it.command == M.MAV_CMD_NAV_TAKEOFF:
             return abs(st.pos_ned_m[2] - self._target[2]) < 0.1
         if it.command == EE_WAYPOINT:
+            # Within the radius for half a second, not just passing through it on an overshoot.
             ee = commander.ee_position()
             radius = it.param2 if it.param2 > 0 else p["EE_ACC_RAD"]
-            return ee is not None and math.dist(ee, self._target) <= radius
+            now = st.time_us
+            if ee is None or math.dist(ee, self._target) > radius:
+                self._within_since = None
+                return False
+            if self._within_since is None:
+                self._within_since = now
+            return now - self._within_since >= 500_000
         radius = it.param2 if it.param2 > 0 else p["NAV_ACC_RAD"]
         return math.dist(st.pos_ned_m, self._target) <= radius
 

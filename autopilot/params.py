@@ -118,6 +118,8 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _i("COM_OBL_RC_ACT", 0, "", 0, 7, "Offboard loss action: 0/5 hold, 3 return, 4 land, 6/7 disarm", "commander"),
     _f("GF_MAX_HOR_DIST", 50.0, "m", 0, 10000, "Geofence: max horizontal distance from home (0 = off)", "commander"),
     _f("GF_MAX_VER_DIST", 20.0, "m", 0, 10000, "Geofence: max altitude above home (0 = off)", "commander"),
+    _f("FD_FAIL_R", 60.0, "deg", 0, 180, "Failure detector: roll beyond this disarms (0 = off)", "commander"),
+    _f("FD_FAIL_P", 60.0, "deg", 0, 180, "Failure detector: pitch beyond this disarms (0 = off)", "commander"),
     _f("EE_MIN_ALT", 0.05, "m", 0.0, 5, "End-effector targets must be this high above home", "commander"),
     # Estimator.
     _i("EST_AID", 0, "", 0, 1, "Aiding source: 0 motion capture, 1 GPS + barometer + magnetometer", "estimator"),
