@@ -3,7 +3,7 @@ stays silent, none) and leaves the vehicle as it was (still landed and disarmed,
 OFFBOARD at its setpoint).
 
 Every case adds a row (what was tried | the replies seen | the vehicle afterwards) to the session's
-`bad_input_table`; `GROUND_BAD_INPUT_TABLE=/tmp/bad_input_table.md pytest tests/autopilot/ground` writes it,
+`bad_input_table`; `GROUND_BAD_INPUT_TABLE=docs/bad_input.md pytest tests/autopilot/ground` writes it,
 which is where docs/bad_input.md's table comes from.
 """
 
