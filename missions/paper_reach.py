@@ -1,6 +1,7 @@
 """The paper's task as a mission: take off to 2 m, end-effector waypoint to the paper's target
 (0.77587, 0.5, 1.3816) m in the paper's frame = NED (0.77587, -0.5, -1.3816), hold, land.
-Prints the final end-effector error the vehicle reports (MAVSDK 4.x, MissionRaw + MavlinkDirect).
+Prints the final end-effector error the vehicle reports, the mean of its last 5 s of holding
+(MAVSDK 4.x, MissionRaw + MavlinkDirect).
 
     python missions/paper_reach.py [--connect udpin://0.0.0.0:14540] [--hold 15] [--max-error-mm 2]
 """
@@ -69,18 +70,18 @@ async def main() -> None:
             break
     if final_mm is None:
         raise MissionFailed("no end-effector state received")
-    # One sample jitters by about a millimetre with the sensor noise: the mean over the last 5 s
-    # of the hold is the number to compare with a log of the same flight.
+    # One sample jitters by about a millimetre with the sensor noise, so the final error is the
+    # mean over the last 5 s of the hold (the number a log of the same flight gives too).
     t_end = errors[-1][0] if errors else 0
     window = [e for t, e in errors if t >= t_end - 5_000_000]
     mean_mm = 1000.0 * sum(window) / len(window) if window else float("nan")
-    say(f"final end-effector error {final_mm:.3f} mm (mean of the last 5 s: {mean_mm:.3f} mm) "
+    say(f"final end-effector error {mean_mm:.3f} mm (mean of the last 5 s; last sample {final_mm:.3f} mm) "
         f"at NED {tuple(round(x, 4) for x in latest['position'])}")
     await wait_until(telemetry.subscribe_armed(), lambda a: not a, 90, "the landing and disarm")
     watcher.cancel()
     say("landed and disarmed")
-    if final_mm > args.max_error_mm:
-        raise MissionFailed(f"final end-effector error {final_mm:.3f} mm above {args.max_error_mm:g} mm")
+    if not mean_mm <= args.max_error_mm:
+        raise MissionFailed(f"final end-effector error {mean_mm:.3f} mm above {args.max_error_mm:g} mm")
     say("OK")
 
 

@@ -268,8 +268,8 @@ def test_params_get_set_save_load(port, tmp_path, capsys):
         rc, out, err = run(capsys, *conn(port), "params", "load", str(path))
         assert v.params.store.get("MIS_TAKEOFF_ALT") == 3.0
     assert rc == 1 and f"1 parameters set, {n - 1} already equal, 1 failed" in out
-    assert err.splitlines()[-1] == ("amv-gcs: error: 1 of 81 parameters not set: NOT_A_PARAM: the vehicle has no "
-                                    "such parameter")
+    assert err.splitlines()[-1] == (f"amv-gcs: error: 1 of {n + 1} parameters not set: NOT_A_PARAM: the vehicle "
+                                    "has no such parameter")
 
 
 def test_mission_rejected_by_the_vehicle(port, capsys):

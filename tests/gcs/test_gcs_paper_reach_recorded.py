@@ -39,10 +39,10 @@ def test_recorded_paper_reach_plots_to_the_error_the_script_printed(tmp_path):
                        cwd=ROOT, capture_output=True, text=True, timeout=560)
     out = (tmp_path / "paper_reach.out").read_text() if (tmp_path / "paper_reach.out").exists() else r.stdout
     assert r.returncode == 0, out + r.stderr[-2000:]
-    m = re.search(r"final end-effector error ([0-9.]+) mm \(mean of the last 5 s: ([0-9.]+) mm\)", out)
+    m = re.search(r"final end-effector error ([0-9.]+) mm \(mean of the last 5 s; last sample ([0-9.]+) mm\)", out)
     assert m, out
-    printed_mean = float(m.group(2))
-    assert float(m.group(1)) <= 2.0
+    printed_mean = float(m.group(1))
+    assert printed_mean <= 2.0
     from gcs.cli import main as gcs_main
 
     figs = tmp_path / "figs"
