@@ -62,6 +62,22 @@ async def ready_and_armed(system, timeout_s: float = 60.0):
     return action, telemetry
 
 
+def finite3(v) -> bool:
+    """A 3-vector of finite numbers (END_EFFECTOR_STATE fields are NaN without a target)."""
+    return v is not None and len(v) == 3 and all(isinstance(x, (int, float)) and x == x and abs(x) != float("inf")
+                                                 for x in v)
+
+
+async def take_off(action, telemetry, min_alt_m: float = 1.8) -> None:
+    """Take off (to MIS_TAKEOFF_ALT) and wait until the vehicle holds up there."""
+    say("taking off")
+    await action.takeoff()
+    await wait_until(telemetry.subscribe_in_air(), bool, 30, "the vehicle to be in the air")
+    await wait_until(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > min_alt_m, 30,
+                     "the takeoff altitude")
+    await wait_until(telemetry.subscribe_flight_mode(), lambda m: m.name == "HOLD", 30, "the hold after takeoff")
+
+
 def run(main_coro) -> None:
     try:
         asyncio.run(main_coro)

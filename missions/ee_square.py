@@ -31,7 +31,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import MissionFailed, connect, ee_states, parse_args, ready_and_armed, run, say, wait_until  # noqa: E402
+from _common import (  # noqa: E402
+    MissionFailed, connect, ee_states, finite3, parse_args, ready_and_armed, run, say, take_off, wait_until,
+)
 
 EE_WAYPOINT = 45080
 FRAME_LOCAL_NED = 1
@@ -57,10 +59,6 @@ def mission_items(points, hold_s: float, accept_m: float, yaw_deg: float):
 
 def _fmt(p) -> str:
     return "(" + ", ".join(f"{v:.4f}" for v in p) + ")"
-
-
-def _finite3(v) -> bool:
-    return isinstance(v, list) and len(v) == 3 and all(isinstance(x, float) and math.isfinite(x) for x in v)
 
 
 class CornerLog:
@@ -140,7 +138,7 @@ async def fly(args, system, mission, flying: dict) -> None:
             latest.clear()
             latest.update(s)
             tgt, err, pos = s.get("target"), s.get("position_error"), s.get("position")
-            if not (_finite3(tgt) and _finite3(pos) and isinstance(err, float)):
+            if not (finite3(tgt) and finite3(pos) and isinstance(err, float)):
                 continue
             i = corner_of(tgt)
             if i is None:
@@ -154,13 +152,9 @@ async def fly(args, system, mission, flying: dict) -> None:
     watcher = asyncio.create_task(watch_ee())
     action, telemetry = await ready_and_armed(system)
     flying["action"] = action
-    say("taking off")
-    await action.takeoff()
-    await wait_until(telemetry.subscribe_in_air(), bool, 30, "the vehicle to be in the air")
-    await wait_until(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 1.8, 30, "the takeoff altitude")
-    await wait_until(telemetry.subscribe_flight_mode(), lambda m: m.name == "HOLD", 30, "the hold after takeoff")
+    await take_off(action, telemetry)
     await asyncio.sleep(0.5)
-    if not _finite3(latest.get("position")):
+    if not finite3(latest.get("position")):
         raise MissionFailed("no END_EFFECTOR_STATE received")
     ee0 = latest["position"]
     heading = (await wait_until(telemetry.subscribe_heading(), lambda h: True, 10, "the heading")).heading_deg
@@ -204,7 +198,7 @@ async def fly(args, system, mission, flying: dict) -> None:
             if diverged:
                 raise MissionFailed(diverged[0])
             cur = latest.get("target")
-            if _finite3(cur):
+            if finite3(cur):
                 idx = corner_of(cur)
                 if idx is not None:
                     report_done(idx)

@@ -26,8 +26,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import (MissionFailed, connect, dialect_xml, ee_states, parse_args, ready_and_armed, run,  # noqa: E402
-                     say, wait_until)
+from _common import (  # noqa: E402
+    MissionFailed, connect, dialect_xml, ee_states, finite3, parse_args, ready_and_armed, run, say, take_off,
+    wait_until,
+)
 
 MAV_CMD_DO_SET_MODE = 176
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED = 1, 128
@@ -41,10 +43,6 @@ EE_STATE_HZ = 10  # END_EFFECTOR_STATE rate on the API link (vehicle time)
 
 def _fmt(p) -> str:
     return "(" + ", ".join(f"{v:.4f}" for v in p) + ")"
-
-
-def _finite3(v) -> bool:
-    return isinstance(v, list) and len(v) == 3 and all(isinstance(x, float) and math.isfinite(x) for x in v)
 
 
 async def main() -> None:
@@ -84,7 +82,7 @@ async def fly(args, system, flying: dict) -> None:
         async for s in ee_states(system):
             latest.clear()
             latest.update(s)
-            if _finite3(s.get("position")) and _finite3(s.get("target")):
+            if finite3(s.get("position")) and finite3(s.get("target")):
                 recent.append((s["position"], s["target"]))
 
     watcher = asyncio.create_task(watch_ee())
@@ -109,13 +107,9 @@ async def fly(args, system, flying: dict) -> None:
 
     action, telemetry = await ready_and_armed(system)
     flying["action"] = action
-    say("taking off")
-    await action.takeoff()
-    await wait_until(telemetry.subscribe_in_air(), bool, 30, "the vehicle to be in the air")
-    await wait_until(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 1.8, 30, "the takeoff altitude")
-    await wait_until(telemetry.subscribe_flight_mode(), lambda m: m.name == "HOLD", 30, "the hold after takeoff")
+    await take_off(action, telemetry)
     await asyncio.sleep(0.3)
-    if not _finite3(latest.get("position")):
+    if not finite3(latest.get("position")):
         raise MissionFailed("no END_EFFECTOR_STATE received")
     start = list(latest["position"])
     heading = (await wait_until(telemetry.subscribe_heading(), lambda h: True, 10, "the heading")).heading_deg
@@ -182,7 +176,7 @@ async def fly(args, system, flying: dict) -> None:
         while vehicle_time() - t_end < args.settle:
             await asyncio.sleep(0.05)
         target_seen = latest.get("target")
-        if not (_finite3(target_seen) and math.dist(target_seen, end) < 1e-3):
+        if not (finite3(target_seen) and math.dist(target_seen, end) < 1e-3):
             raise MissionFailed(f"the vehicle's end-effector target is {target_seen}, not the streamed {_fmt(end)}")
         samples = [p for p, t in recent if math.dist(t, end) < 1e-3]
         if not samples:

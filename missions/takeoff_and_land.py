@@ -11,7 +11,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import MissionFailed, connect, parse_args, ready_and_armed, run, say, wait_until  # noqa: E402
+from _common import connect, parse_args, ready_and_armed, run, say, wait_until  # noqa: E402
 
 
 async def main() -> None:
