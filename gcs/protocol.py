@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 from mavlink_dialect import mavlink
 
+from autopilot.mavlink.mission_service import MissionItem  # the same MISSION_ITEM_INT fields as the vehicle stores
+
 M = mavlink
 GCS_SYSID = 255  # QGroundControl's
 GCS_COMPID = M.MAV_COMP_ID_MISSIONPLANNER  # 190
@@ -221,42 +223,6 @@ def xy_scale(frame: int) -> float:
     if frame == MISSION_FRAME:
         return 1.0
     return 1e4
-
-
-@dataclass
-class MissionItem:
-    """One MISSION_ITEM_INT, as it travels (x, y int32)."""
-
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
-    z: float
-    mission_type: int = 0
-
-    def to_message(self, target_system: int, target_component: int):
-        return M.MAVLink_mission_item_int_message(
-            target_system, target_component, self.seq, self.frame, self.command, self.current, self.autocontinue,
-            self.param1, self.param2, self.param3, self.param4, self.x, self.y, self.z, self.mission_type)
-
-    @classmethod
-    def from_message(cls, msg) -> "MissionItem":
-        return cls(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2,
-                   msg.param3, msg.param4, msg.x, msg.y, msg.z, getattr(msg, "mission_type", 0))
-
-    def key(self) -> tuple:
-        """For comparisons: NaN compares equal to NaN."""
-        def f(v: float):
-            return "nan" if v != v else float(v)
-        return (self.seq, self.frame, self.command, self.current, self.autocontinue, f(self.param1),
-                f(self.param2), f(self.param3), f(self.param4), self.x, self.y, f(self.z), self.mission_type)
 
 
 def _mission_ack(target_system, target_component, result, mission_type):

@@ -181,6 +181,19 @@ class MissionItem:
                       param1=self.param1, param2=self.param2, param3=self.param3, param4=self.param4,
                       x=self.x, y=self.y, z=self.z, mission_type=self.mission_type)
 
+    @classmethod
+    def from_message(cls, msg) -> "MissionItem":
+        """The fields of a received MISSION_ITEM_INT, verbatim."""
+        return cls(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2,
+                   msg.param3, msg.param4, msg.x, msg.y, msg.z, getattr(msg, "mission_type", 0))
+
+    def key(self) -> tuple:
+        """For comparisons: NaN compares equal to NaN."""
+        def f(v: float):
+            return "nan" if v != v else float(v)
+        return (self.seq, self.frame, self.command, self.current, self.autocontinue, f(self.param1),
+                f(self.param2), f(self.param3), f(self.param4), self.x, self.y, f(self.z), self.mission_type)
+
 
 Validator = Callable[[int, "list[MissionItem]"], "tuple[int, str]"]
 OnChange = Callable[[int, "list[MissionItem]"], None]
