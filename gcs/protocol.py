@@ -29,6 +29,8 @@ from dataclasses import dataclass
 from mavlink_dialect import mavlink
 
 from autopilot.mavlink.mission_service import MissionItem  # the same MISSION_ITEM_INT fields as the vehicle stores
+from autopilot.mavlink.param_service import format_float32 as format_shortest_float32
+from autopilot.mavlink.param_service import to_float32 as float32
 
 M = mavlink
 GCS_SYSID = 255  # QGroundControl's
@@ -448,13 +450,6 @@ def int_range(ptype: int) -> tuple[int, int] | None:
     return (0, 2**bits - 1) if fmt[1].isupper() else (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1)
 
 
-def float32(value: float) -> float:
-    try:
-        return struct.unpack("<f", struct.pack("<f", value))[0]
-    except OverflowError:
-        return math.copysign(math.inf, value)
-
-
 @dataclass
 class Param:
     name: str
@@ -659,16 +654,12 @@ class ParamSet(_ParamTransaction):
 
 
 def format_float32(value: float) -> str:
-    """The shortest decimal that reads back as the same float32, without needless exponents:
-    10 (not 1e+01), 2.11, 1e-05, 0.5."""
-    f = float32(float(value))
-    if not math.isfinite(f):
-        return repr(f)
-    for digits in range(1, 10):
-        text = f"{f:.{digits}g}"
-        if float32(float(text)) == f:
-            break
+    """The shortest decimal that reads back as the same float32 (the parameter file's digits),
+    written without needless exponents: 10 (not 1e+01), 2.11, 1e-05, 0.5."""
+    text = format_shortest_float32(value)
     v = float(text)
+    if not math.isfinite(v):
+        return text
     if v.is_integer() and abs(v) < 1e16:
         return str(int(v))
     return repr(v)
