@@ -16,12 +16,13 @@ import os
 # Before anything imports pymavlink: mavutil picks MAVLink 1 or 2 dialect modules when it is imported.
 os.environ["MAVLINK20"] = "1"
 
+import hashlib  # noqa: E402
 import importlib  # noqa: E402
 import struct  # noqa: E402
 import re  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
+from typing import Any, Callable  # noqa: E402
 
 DIALECT_NAME = "aerial_manipulation"
 DIALECT_XML = Path(__file__).resolve().parent / f"{DIALECT_NAME}.xml"
@@ -38,7 +39,8 @@ except ModuleNotFoundError as _exc:
 else:
     _missing = None
 
-__all__ = ["DIALECT_NAME", "DIALECT_XML", "STANDALONE_XML", "Codec", "mavlink", "register_with_mavutil"]
+__all__ = ["DIALECT_NAME", "DIALECT_XML", "STANDALONE_XML", "Codec", "mavlink", "register_with_mavutil",
+           "signing_timestamp", "REJECT_UNSIGNED", "REJECT_BAD_SIGNATURE", "REJECT_REPLAY"]
 
 
 def __getattr__(name: str) -> Any:
@@ -68,6 +70,19 @@ def register_with_mavutil() -> None:
     setattr(v20, DIALECT_NAME, module)
 
 
+# MAVLink 2 signing time: 10 us units since 2015-01-01 00:00 UTC (the Unix time of that instant).
+SIGNING_EPOCH_UNIX_S = 1_420_070_400
+# Why a frame was refused on a link that checks signatures (the keys of `Codec.rejected`).
+REJECT_UNSIGNED = "unsigned"
+REJECT_BAD_SIGNATURE = "bad_signature"
+REJECT_REPLAY = "replay"  # right key, but not newer than its stream's last frame, or a new stream > 1 min old
+
+
+def signing_timestamp(unix_s: float) -> int:
+    """The MAVLink 2 signing timestamp of a Unix time: 10 us units since 2015-01-01 00:00 UTC."""
+    return max(0, int((unix_s - SIGNING_EPOCH_UNIX_S) * 100_000))
+
+
 _MAGIC = re.compile(b"[\xfd\xfe]")
 _MAGIC_V2 = 0xFD
 _MAGIC_V1 = 0xFE
@@ -94,6 +109,18 @@ class Codec:
     buffer is held until enough bytes arrive to disprove it (at most 280), which delays the frames behind it;
     pass ``final=True`` when the bytes end a datagram (UDP: no frame continues into the next one) to settle it
     at once.
+
+    Signing (MAVLink 2, pymavlink's ``MAVLinkSigning``): after ``enable_signing(state, link_id, ...)`` every frame
+    packed is signed (pymavlink's ``sign_packet``, with this codec's link id) and every frame parsed must be
+    signed with ``state.secret_key`` and newer than the last one of its (link id, system, component) stream
+    (pymavlink's ``check_signature``: a new stream may be at most 1 minute behind ``state.timestamp``). Frames
+    that fail are dropped whole and counted in ``rejected`` by reason (REJECT_UNSIGNED, REJECT_BAD_SIGNATURE,
+    REJECT_REPLAY), except those ``allow_unsigned(msg_id)`` lets through (decoded with ``_signed`` False).
+    Verified frames have ``_signed`` True. Several codecs may share one ``state`` (one key, one timestamp, one
+    table of streams: a frame accepted on one link cannot be replayed on another). The signature is checked
+    before pymavlink's timestamp bookkeeping runs: pymavlink records a stream's timestamp before it compares
+    the signature, so a forged frame with a far-future timestamp would otherwise lock the real sender's
+    stream out. Without signing none of this runs (the unsigned fast paths are unchanged).
     """
 
     def __init__(self, system_id: int, component_id: int) -> None:
@@ -113,6 +140,48 @@ class Codec:
         self.bytes_sent = 0
         self.packets_received = 0
         self.bytes_received = 0
+        self._signing = None  # the shared MAVLinkSigning while signing is on
+        self._link_id = 0
+        self._allow_unsigned: Callable[[int], bool] | None = None
+        self._on_reject: Callable[[str, int, int, int], None] | None = None
+        self._reader = None  # a key-less MAVLink object: decodes frames whose signature was already judged
+        self.rejected = {REJECT_UNSIGNED: 0, REJECT_BAD_SIGNATURE: 0, REJECT_REPLAY: 0}
+        self.signed_accepted = 0
+        self.unsigned_accepted = 0  # let through by allow_unsigned while signing is on
+
+    # -- signing -------------------------------------------------------------------------------
+    def enable_signing(self, state: Any, link_id: int = 0, allow_unsigned: Callable[[int], bool] | None = None,
+                       on_reject: Callable[[str, int, int, int], None] | None = None) -> None:
+        """Sign and check with ``state`` (a pymavlink ``MAVLinkSigning`` with a 32-byte ``secret_key``).
+
+        ``allow_unsigned(msg_id)``: accept this message although unsigned, wrongly signed or replayed.
+        ``on_reject(reason, msg_id, src_system, src_component)``: called for every frame dropped.
+        """
+        key = state.secret_key
+        if not isinstance(key, (bytes, bytearray)) or len(key) != 32:
+            raise ValueError("a MAVLink 2 signing key is 32 bytes")
+        if not 0 <= int(link_id) <= 255:
+            raise ValueError(f"link id {link_id} outside 0..255")
+        state.sign_outgoing = True
+        self._signing = state
+        self._link_id = int(link_id)
+        self._allow_unsigned = allow_unsigned
+        self._on_reject = on_reject
+        self.mav.signing = state
+        if self._reader is None:
+            self._reader = _dialect().MAVLink(None)
+            self._reader.robust_parsing = True
+
+    def disable_signing(self) -> None:
+        """Back to unsigned frames both ways (the shared state itself is left to its owner)."""
+        self._signing = None
+        self._allow_unsigned = None
+        self._on_reject = None
+        self.mav.signing = _dialect().MAVLinkSigning()
+
+    @property
+    def signing(self) -> bool:
+        return self._signing is not None
 
     @property
     def system_id(self) -> int:
@@ -125,12 +194,16 @@ class Codec:
     def pack(self, msg: Any) -> bytes:
         """One MAVLink 2 frame of ``msg`` (a generated ``MAVLink_*_message``) from this system/component."""
         mav = self.mav
-        payload_of = _payload_packer(type(msg)) if not mav.signing.sign_outgoing else None
-        if payload_of is not None:
-            data = _frame_v2(payload_of(msg), msg._header.msgId, msg.crc_extra, mav.seq, mav.srcSystem,
-                             mav.srcComponent)
-        else:
+        if self._signing is not None:
+            self._signing.link_id = self._link_id  # one shared state, one link id per codec
             data = msg.pack(mav)
+        else:
+            payload_of = _payload_packer(type(msg)) if not mav.signing.sign_outgoing else None
+            if payload_of is not None:
+                data = _frame_v2(payload_of(msg), msg._header.msgId, msg.crc_extra, mav.seq, mav.srcSystem,
+                                 mav.srcComponent)
+            else:
+                data = msg.pack(mav)
         mav.seq = (mav.seq + 1) % 256
         self.packets_sent += 1
         self.bytes_sent += len(data)
@@ -195,6 +268,10 @@ class Codec:
                 self._discard(1)
                 pos += 1
                 continue
+            if msg is _REJECTED:  # a well-formed frame refused by the signing check: skip it whole
+                self._in_bad_run = False
+                pos += size
+                continue
             self._in_bad_run = False
             self.packets_received += 1
             out.append(msg)
@@ -211,6 +288,8 @@ class Codec:
         return crc == _crc16(bytes(buf[pos + 1 : pos + size - 2]), lay[1])
 
     def _decode(self, frame: bytearray) -> Any:
+        if self._signing is not None:
+            return self._decode_signed(frame)
         if frame[0] == _MAGIC_V2 and not frame[2] & _IFLAG_SIGNED and self.mav.signing.secret_key is None:
             fast = _fast_decode(frame)
             if fast is not _NOT_FAST:
@@ -222,6 +301,51 @@ class Codec:
         if isinstance(msg, self._unknown_type):  # no CRC_EXTRA for it: cannot be checked
             self.unknown_ids += 1
             return None
+        return msg
+
+    def _decode_signed(self, frame: bytearray) -> Any:
+        """The message of a frame on a signing link, _REJECTED if its signature does not pass, None if the frame
+        itself is bad (CRC, length, unknown id)."""
+        v2 = frame[0] == _MAGIC_V2
+        signed = v2 and frame[2] & _IFLAG_SIGNED
+        if v2:
+            msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+            src_system, src_component = frame[5], frame[6]
+        else:
+            msg_id, src_system, src_component = frame[5], frame[3], frame[4]
+        msgtype = mavlink.mavlink_map.get(msg_id)
+        if msgtype is None:
+            self.unknown_ids += 1
+            return None
+        end = len(frame) - (_SIGNATURE_LEN if signed else 0)
+        if frame[end - 2] | (frame[end - 1] << 8) != _crc16(bytes(frame[1:end - 2]), msgtype.crc_extra):
+            return None  # noise, not an attempt: handled as any bad frame
+        state = self._signing
+        reason = None
+        if not signed:
+            reason = REJECT_UNSIGNED
+        elif hashlib.sha256(state.secret_key + bytes(frame[:-6])).digest()[:6] != frame[-6:]:
+            reason = REJECT_BAD_SIGNATURE
+        elif not self.mav.check_signature(frame, src_system, src_component):
+            reason = REJECT_REPLAY
+        if reason is not None:
+            allow = self._allow_unsigned
+            if allow is None or not allow(msg_id):
+                self.rejected[reason] += 1
+                if self._on_reject is not None:
+                    self._on_reject(reason, msg_id, src_system, src_component)
+                return _REJECTED
+        try:
+            msg = self._reader.decode(frame)
+        except Exception:
+            return None
+        if reason is None:
+            msg._signed = True
+            msg._link_id = frame[-13]
+            self.signed_accepted += 1
+        else:
+            msg._signed = False
+            self.unsigned_accepted += 1
         return msg
 
     def _discard(self, count: int) -> None:
@@ -243,6 +367,9 @@ class Codec:
             "unknown_ids": self.unknown_ids,
             "ignored": self.ignored,
             "pending_bytes": len(self._buf),
+            "signed_accepted": self.signed_accepted,
+            "unsigned_accepted": self.unsigned_accepted,
+            **{f"rejected_{k}": n for k, n in self.rejected.items()},
         }
 
 
@@ -257,6 +384,7 @@ class Codec:
 # field, on every message type.
 
 _NOT_FAST = object()
+_REJECTED = object()
 _layouts: dict = {}
 _packers: dict = {}
 _HEADER = struct.Struct("<BBBBBBBHB")
