@@ -3,11 +3,19 @@
     amv-autopilot [--sim tcp:127.0.0.1:4560 | --sensors URI] [--instance I] [--gains paper|tuned]
                   [--state estimated|truth] [--aid mocap|gps] [--set NAME=VALUE ...]
                   [--scenario FILE] [--duration S] [--record FILE]
+                  [--signing-key-file FILE] [--unsigned-link api|gcs [--force-unsigned-link]]
+                  [--bind [LINK=]HOST ...]
 
 It connects to the simulator as PX4 does (retrying, saying that it waits), takes its clock from
 HIL_SENSOR time and answers each sample with one HIL_ACTUATOR_CONTROLS. `--sensors` is the same
 protocol from a non-simulated source (hardware-in-the-loop rigs, sensor boards): then the
 simulation-only options (`--state truth`, `--scenario`, which starts armed in the air) are refused.
+
+MAVLink 2 signing (autopilot.mavlink.signing, as PX4): `--signing-key-file` is where the vehicle keeps
+its key (PX4: the SD card); a key there, or one set later with SETUP_SIGNING, signs every ground link
+and refuses unsigned commands. `--unsigned-link` lets one link accept unsigned frames (MAVSDK cannot
+sign); it is refused unless that link is bound to a loopback address (`--bind api=127.0.0.1`) or
+`--force-unsigned-link` is given, and warned about at start.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ import typer
 from autopilot.core import STATE_SOURCES, FlightCore
 from autopilot.vehicle import Vehicle
 from autopilot.mavlink.endpoint import EndpointError, open_endpoint, parse_uri
+from autopilot.mavlink.signing import KeyStore, KeyStoreError, SigningPolicy, readable_by_others
 from autopilot.mavlink.sim_link import SimLink
 from autopilot.params import PRESETS, ParamError, ParamStore
 from autopilot.recording import AUTOPILOT_COLUMNS, autopilot_row
@@ -127,6 +136,16 @@ def main_command(
     speed_factor: Annotated[float, typer.Option(help="The simulator's speed factor (scales loss timeouts).")] = 1.0,
     remote_host: Annotated[str, typer.Option(help="Host the ground links send to.")] = "127.0.0.1",
     ulog_dir: Annotated[Path | None, typer.Option(help="Write a ULog per flight (arming to disarming) here.")] = None,
+    signing_key_file: Annotated[Path | None, typer.Option(help="The vehicle's MAVLink signing key file (PX4: "
+                                                          "/mavlink/mavlink-signing-key.bin on the SD card); "
+                                                          "without it a key set by SETUP_SIGNING is kept in "
+                                                          "memory only.")] = None,
+    unsigned_link: Annotated[str | None, typer.Option(help="With a key, still accept unsigned frames on this "
+                                                      "ground link (api | gcs): MAVSDK cannot sign.")] = None,
+    force_unsigned_link: Annotated[bool, typer.Option(help="Allow --unsigned-link on a link bound to a "
+                                                      "non-loopback address.")] = False,
+    bind: Annotated[list[str], typer.Option("--bind", help="Address the ground links listen on (default "
+                                            "0.0.0.0, as PX4 SITL): HOST for all, or LINK=HOST.")] = [],  # noqa: B006
 ) -> None:
     """The onboard autopilot process."""
     if sim is not None and sensors is not None:
@@ -172,20 +191,82 @@ def main_command(
         fail(f"--spin-us must be within 0..100000, got {spin_us}")
     if not (math.isfinite(speed_factor) and speed_factor >= 0):
         fail(f"--speed-factor must be >= 0, got {speed_factor}")
+    binds = parse_binds(bind)
+    check_unsigned_link(unsigned_link, binds, force_unsigned_link)
+    signing = open_signing(signing_key_file, unsigned_link)
     sys.exit(fly(uri, params, state, targets, scenario is not None, duration, record, instance, timing, spin_us,
-                 ground, params_file, speed_factor, remote_host, ulog_dir))
+                 ground, params_file, speed_factor, remote_host, ulog_dir, signing, binds))
 
 
 GROUND_PORTS = {"api": (14580, 14540), "gcs": (18570, 14550)}  # (local base, remote base) as PX4 SITL
+DEFAULT_BIND = "0.0.0.0"  # PX4 SITL's
 
 
-def open_ground_socket(local_port: int) -> socket.socket:
+def parse_binds(items: list[str]) -> dict[str, str]:
+    """`--bind HOST` (every ground link) and `--bind LINK=HOST` as {link: host}."""
+    binds = dict.fromkeys(GROUND_PORTS, DEFAULT_BIND)
+    for item in items:
+        name, sep, host = item.rpartition("=")
+        if not sep:
+            binds = dict.fromkeys(GROUND_PORTS, item)
+            continue
+        if name not in GROUND_PORTS:
+            fail(f"--bind {item!r}: unknown ground link {name!r} (choose from {', '.join(GROUND_PORTS)})")
+        if not host:
+            fail(f"--bind {item!r}: no address")
+        binds[name] = host
+    for name, host in binds.items():
+        try:
+            socket.getaddrinfo(host, None, socket.AF_INET, socket.SOCK_DGRAM)
+        except socket.gaierror:
+            fail(f"--bind: cannot resolve {host!r} for the {name} link")
+    return binds
+
+
+def is_loopback(host: str) -> bool:
+    try:
+        return all(info[4][0].startswith("127.") for info in socket.getaddrinfo(host, None, socket.AF_INET))
+    except socket.gaierror:
+        return False
+
+
+def check_unsigned_link(name: str | None, binds: dict[str, str], force: bool) -> None:
+    if name is None:
+        if force:
+            fail("--force-unsigned-link needs --unsigned-link")
+        return
+    if name not in GROUND_PORTS:
+        fail(f"--unsigned-link {name!r}: unknown ground link (choose from {', '.join(GROUND_PORTS)})")
+    if not is_loopback(binds[name]) and not force:
+        fail(f"--unsigned-link {name}: that link listens on {binds[name]}, reachable from other hosts, so anyone "
+             f"there could command the vehicle unsigned; bind it to this host (--bind {name}=127.0.0.1) or "
+             "give --force-unsigned-link")
+
+
+def open_signing(path: Path | None, unsigned_link: str | None) -> SigningPolicy:
+    store = None
+    if path is not None:
+        if path.is_dir():
+            fail(f"--signing-key-file {path}: is a directory")
+        store = KeyStore(path)
+    try:
+        policy = SigningPolicy(store, unsigned_link)
+    except KeyStoreError as e:
+        fail(str(e))
+    if store is not None and policy.active and readable_by_others(path):
+        log(f"warning: the signing key file {path} is readable by other users: chmod 600 it")
+    return policy
+
+
+def open_ground_socket(local_port: int, host: str = DEFAULT_BIND) -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        s.bind(("0.0.0.0", local_port))
+        s.bind((host, local_port))
     except OSError as e:
         s.close()
-        fail(f"UDP port {local_port} is busy ({e.strerror}): another autopilot instance running? Use --instance")
+        if e.errno == 98:
+            fail(f"UDP port {local_port} is busy ({e.strerror}): another autopilot instance running? Use --instance")
+        fail(f"cannot listen on {host}:{local_port}: {e.strerror or e}")
     s.setblocking(False)
     return s
 
@@ -193,8 +274,12 @@ def open_ground_socket(local_port: int) -> socket.socket:
 def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, duration_s: float | None,
         record: Path | None, instance: int, timing: Path | None = None, spin_us: float = 300.0,
         ground: bool = True, params_file: Path | None = None, speed_factor: float = 1.0,
-        remote_host: str = "127.0.0.1", ulog_dir: Path | None = None) -> int:
-    vehicle = Vehicle(params, state, system_id=instance + 1, params_file=params_file)
+        remote_host: str = "127.0.0.1", ulog_dir: Path | None = None, signing: SigningPolicy | None = None,
+        binds: dict[str, str] | None = None) -> int:
+    signing = signing if signing is not None else SigningPolicy()
+    binds = binds or dict.fromkeys(GROUND_PORTS, DEFAULT_BIND)
+    signing.set_unix_time(time.time())
+    vehicle = Vehicle(params, state, system_id=instance + 1, params_file=params_file, signing=signing)
     for w in vehicle.load_warnings:
         log(f"parameters: {w}")
     vehicle.scale_failsafe_timeouts(speed_factor)
@@ -204,15 +289,17 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
     recorder = Recorder(record, core)
     timer = LoopTimer(core, timing)
     flight_log = FlightLogger(ulog_dir, core, params, lambda: vehicle.commander.nav)
+    signing.on_text = flight_log.message
     links = []
     if ground:
         for name, profile in (("api", "onboard"), ("gcs", "normal")):
             local, remote = GROUND_PORTS[name]
             remote_port = remote + instance if name == "api" else remote
-            sock = open_ground_socket(local + instance)
+            sock = open_ground_socket(local + instance, binds[name])
             links.append((vehicle.ground.add_link(name, profile), sock, (remote_host, remote_port)))
         log(f"ground links: MAVSDK/API udp {14580 + instance} -> {14540 + instance}, GCS udp {18570 + instance} -> 14550, "
             f"MAV_SYS_ID {instance + 1}")
+        log_signing(signing, binds)
 
     def on_step(t_us: int, out) -> None:
         timer.after_step()
@@ -248,6 +335,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
                 except OSError:
                     break
                 vehicle.ground.receive(link, data, now_us)
+        signing.set_unix_time(time.time())
         for link, data in vehicle.ground.poll(now_us).items():
             for lk, sock, remote in links:
                 if lk is link:
@@ -303,6 +391,10 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
             log("simulator disconnected; reconnecting")
             time.sleep(0.2)
     finally:
+        try:
+            signing.checkpoint()
+        except KeyStoreError as e:
+            log(f"signing: {e}")
         recorder.write()
         timer.write()
         flight_log.close()
@@ -315,6 +407,16 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
             log(f"{st.sensor_samples} sensor samples, {st.actuator_replies} actuator replies, "
                 f"{link.bad_frames} bad frames skipped")
     return 0
+
+
+def log_signing(signing: SigningPolicy, binds: dict[str, str]) -> None:
+    where = f" (key file {signing.store.path})" if signing.store is not None else ""
+    if signing.active:
+        log(f"MAVLink signing active on every ground link{where}: unsigned commands are refused")
+    if signing.unsigned_link is not None:
+        name = signing.unsigned_link
+        log(f"warning: the {name} link accepts UNSIGNED frames even with a key (--unsigned-link; it listens on "
+            f"{binds[name]}): anything that reaches it can command the vehicle")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -78,6 +78,11 @@ class ULogWriter:
     def log(self, topic: str, *values) -> None:
         self._f.write(_msg(b"D", struct.pack("<H", self._ids[topic]) + _PACKERS[topic].pack(*values)))
 
+    def log_message(self, t_us: int, severity: int, text: str) -> None:
+        """A logged string ('L'): level as the ASCII digit of the syslog level (= MAV_SEVERITY), as PX4."""
+        level = ord("0") + min(max(int(severity), 0), 7)
+        self._f.write(_msg(b"L", struct.pack("<BQ", level, t_us) + text.encode()[:1000]))
+
     def close(self) -> None:
         if not self._f.closed:
             self._f.close()
@@ -148,6 +153,12 @@ class FlightLogger:
         js = bus.joints
         if js is not None:
             w.log("arm_joint_state", now_us, *js.q_rad, *js.qdot_rad_s, *out.joint_tau_nm)
+
+    def message(self, now_us: int, severity: int, text: str) -> None:
+        """A logged message into the open flight's log (PX4 logs its mavlink_log texts so); none while
+        disarmed, as no log is open then."""
+        if self.writer is not None:
+            self.writer.log_message(now_us, severity, text)
 
     def close(self) -> None:
         if self.writer is not None:

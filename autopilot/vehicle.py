@@ -14,6 +14,7 @@ from autopilot.geo import LocalOrigin
 from autopilot.mavlink.ground import GroundLinks
 from autopilot.mavlink.mission_service import MissionServer
 from autopilot.mavlink.param_service import ParamService
+from autopilot.mavlink.signing import SigningPolicy
 from autopilot.mavlink.telemetry import GpsFix
 from autopilot.navigator import Navigator
 from autopilot.params import ParamStore
@@ -25,7 +26,7 @@ ORIGIN_WAIT_US = 2_000_000
 
 class Vehicle:
     def __init__(self, params: ParamStore, state_source: str = "estimated", system_id: int = 1,
-                 params_file: Path | None = None, component_id: int = 1):
+                 params_file: Path | None = None, component_id: int = 1, signing: SigningPolicy | None = None):
         self.params = params
         self.system_id = system_id
         self.component_id = component_id
@@ -37,7 +38,7 @@ class Vehicle:
         self.navigator = Navigator(lambda: self.missions.items(0), lambda: self.missions.current_seq,
                                    self.missions.set_current)
         self.commander = Commander(self.core, params, self.navigator)
-        self.ground = GroundLinks(self)
+        self.ground = GroundLinks(self, signing)
         self.boot_us: int = 0
         self.last_gps: GpsFix | None = None
         self.gps_ok = False

@@ -25,6 +25,7 @@ from mavlink_dialect import Codec, mavlink
 
 from autopilot.commander import ACCEPTED, FORCE_MAGIC, OffboardSetpoint, Result
 from autopilot.kinematics import quat_to_euler_zyx
+from autopilot.mavlink.signing import SigningPolicy
 from autopilot.mavlink.telemetry import DEFAULT_RATES_HZ, Telemetry
 from autopilot.topics import EeTarget
 
@@ -71,8 +72,9 @@ def _chunks(msg, text_id: int) -> list:
 
 
 class GroundLinks:
-    def __init__(self, vehicle):
+    def __init__(self, vehicle, signing: SigningPolicy | None = None):
         self.v = vehicle
+        self.signing = signing if signing is not None else SigningPolicy()  # MAVLink 2 signing, as PX4
         self.telemetry = Telemetry(vehicle)
         self.links: list[Link] = []
         self._recent: dict[tuple, tuple[int, Result]] = {}  # (sender, command, params) -> (time, result)
@@ -84,12 +86,17 @@ class GroundLinks:
         link.intervals_us = {mid: int(1e6 / hz) for mid, hz in DEFAULT_RATES_HZ[profile].items()}
         link.intervals_us[M.MAVLINK_MSG_ID_HEARTBEAT] = 1_000_000
         self.links.append(link)
+        self.signing.attach(name, link.codec)
         return link
 
     # -- incoming ----------------------------------------------------------------------------
     def receive(self, link: Link, data: bytes, now_us: int, final: bool = True) -> None:
-        for msg in link.codec.parse(data, final=final):
+        for msg in link.codec.parse(data, final=final):  # with a key: only frames signing let through
             link.received += 1
+            if msg.get_msgId() == M.MAVLINK_MSG_ID_SETUP_SIGNING:  # the link layer's own message
+                v = self.v
+                self.signing.setup_signing(msg, link.name, v.commander.armed, v.system_id, v.component_id, now_us)
+                continue
             try:
                 replies = self._dispatch(link, msg, now_us)
             except Exception as e:  # a malformed but CRC-valid message must not take the vehicle down
@@ -377,7 +384,7 @@ class GroundLinks:
 
     def poll(self, now_us: int) -> dict[Link, bytes]:
         v = self.v
-        extra = v.params_service.poll(now_us) + v.missions.poll(now_us)
+        extra = v.params_service.poll(now_us) + v.missions.poll(now_us) + self.signing.poll(now_us)
         nav = v.navigator
         reached = nav.reached
         if reached:
