@@ -7,15 +7,25 @@
 
 The session sends from sysid 255 / compid 190 (QGroundControl's), a GCS HEARTBEAT at 1 Hz while it
 is connected, keeps `state` (gcs.state.VehicleState) current, and, with a `TlogWriter`, records every
-frame it receives and every frame it sends. Failures raise `SessionError` (one line for the user).
+frame it receives and every frame it sends (SETUP_SIGNING excepted: it carries the key, and QGC leaves
+it out of its logs too). Failures raise `SessionError` (one line for the user).
+
+With a signing ``key`` every frame sent is signed (timestamp: the wall clock in MAVLink's 10 us units,
+never going back; link id: this process's, so that two ground-station processes never share a stream)
+and, ``strict`` (the default), every frame received must verify with the key, PX4's unsigned allowlist
+excepted, as a vehicle would check ours. ``strict=False`` takes every frame and leaves the verdict in
+``msg._signed`` (what `amv-gcs signing` needs to see a vehicle without the key).
 """
 
 from __future__ import annotations
 
 import time
+import os
 from typing import Callable
 
-from mavlink_dialect import Codec, mavlink
+from mavlink_dialect import REJECT_BAD_SIGNATURE, REJECT_UNSIGNED, Codec, mavlink, signing_timestamp
+
+from autopilot.mavlink.signing import UNSIGNED_ALLOWED
 
 from gcs.links import Transport, Url, open_transport, parse_url
 from gcs.protocol import GCS_COMPID, GCS_SYSID, Transaction
@@ -43,13 +53,20 @@ def is_autopilot_heartbeat(msg) -> bool:
 
 class Session:
     def __init__(self, transport: Transport, sysid: int | None = None, tlog: TlogWriter | None = None,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, key: bytes | None = None, strict: bool = True,
+                 wall: Callable[[], float] = time.time):
         self.transport = transport
         self.url: Url = transport.url
         self.want_sysid = sysid
         self.tlog = tlog
         self.clock = clock
+        self.wall = wall
         self.codec = Codec(GCS_SYSID, GCS_COMPID)
+        self.strict = strict
+        self.signing = None  # pymavlink MAVLinkSigning while a key is in use
+        self.link_id = os.getpid() & 0xFF
+        self.rejected_from_vehicle = {REJECT_UNSIGNED: 0, REJECT_BAD_SIGNATURE: 0}
+        self.use_key(key)
         self.sysid: int | None = None
         self.state: VehicleState | None = None
         self.peers: dict[int, object] = {}  # sysid -> address the vehicle sends from
@@ -59,9 +76,48 @@ class Session:
         self.received = 0
 
     @classmethod
-    def open(cls, url: str | Url, sysid: int | None = None, tlog: TlogWriter | None = None) -> "Session":
+    def open(cls, url: str | Url, sysid: int | None = None, tlog: TlogWriter | None = None,
+             key: bytes | None = None, strict: bool = True) -> "Session":
         u = parse_url(url) if isinstance(url, str) else url
-        return cls(open_transport(u), sysid=sysid, tlog=tlog)
+        return cls(open_transport(u), sysid=sysid, tlog=tlog, key=key, strict=strict)
+
+    # -- signing -------------------------------------------------------------------------------
+    def use_key(self, key: bytes | None) -> None:
+        """Sign (and, strict, check) with ``key`` from now on; None: unsigned."""
+        if key is None:
+            self.codec.disable_signing()
+            self.signing = None
+            return
+        state = mavlink.MAVLinkSigning()
+        state.secret_key = bytes(key)
+        state.timestamp = signing_timestamp(self.wall())
+        if self.signing is not None:  # the same streams (and never an older timestamp) across a key change
+            state.stream_timestamps = self.signing.stream_timestamps
+            state.timestamp = max(state.timestamp, self.signing.timestamp)
+        allow = UNSIGNED_ALLOWED.__contains__ if self.strict else _any_message
+        self.codec.enable_signing(state, self.link_id, allow, self._rejected)
+        self.signing = state
+
+    def _rejected(self, reason: str, msg_id: int, src_system: int, src_component: int) -> None:
+        if src_system in (self.sysid, self.want_sysid) or (self.sysid is None and self.want_sysid is None):
+            if reason in self.rejected_from_vehicle:
+                self.rejected_from_vehicle[reason] += 1
+
+    def signing_hint(self) -> str:
+        """Why the vehicle may not be answering, if signing explains it ('' otherwise)."""
+        st = self.state
+        if self.signing is None:
+            if st is not None and st.signed_frames:
+                return " (the vehicle signs its messages, so it refuses unsigned commands: give --key-file)"
+            return ""
+        bad, unsigned = self.rejected_from_vehicle[REJECT_BAD_SIGNATURE], self.rejected_from_vehicle[REJECT_UNSIGNED]
+        if bad:
+            return (f" ({bad} frames from the vehicle failed the signature check: it has another key, so it refuses "
+                    "ours too)")
+        if unsigned and not self.codec.signed_accepted:
+            return (" (the vehicle does not sign: it has no key and takes our signed frames, but its answers are "
+                    "refused here; `amv-gcs signing setup` installs this key on it)")
+        return ""
 
     def __enter__(self) -> "Session":
         return self
@@ -76,13 +132,15 @@ class Session:
 
     # -- sending -------------------------------------------------------------------------------
     def send(self, msg) -> None:
+        if self.signing is not None:  # MAVLink: at least the clock, and always increasing
+            self.signing.timestamp = max(self.signing.timestamp, signing_timestamp(self.wall()))
         data = self.codec.pack(msg)
         peer = self.peers.get(self.sysid) if self.sysid is not None else None
         if not self.transport.can_send(peer):
             return
         self.transport.send(data, peer)
         self.sent += 1
-        if self.tlog is not None:
+        if self.tlog is not None and msg.get_msgId() != M.MAVLINK_MSG_ID_SETUP_SIGNING:
             self.tlog.write(data, sent=True)
 
     def send_all(self, msgs) -> None:
@@ -108,7 +166,7 @@ class Session:
         for data, peer, final in self.transport.recv(wait):
             for msg in self.codec.parse(data, final=final):
                 self.received += 1
-                if self.tlog is not None:
+                if self.tlog is not None and msg.get_msgId() != M.MAVLINK_MSG_ID_SETUP_SIGNING:
                     self.tlog.write(msg.get_msgbuf(), sent=False)
                 src = msg.get_srcSystem()
                 if peer is not None and src not in (0, GCS_SYSID):
@@ -179,7 +237,7 @@ class Session:
                 on_progress(txn)
             self.check_link()
         if txn.error:
-            raise SessionError(txn.error)
+            raise SessionError(txn.error + self.signing_hint())
         return txn
 
     def wait_for(self, test: Callable[[object], bool], timeout_s: float, what: str,
@@ -189,7 +247,7 @@ class Session:
         while True:
             left = deadline - self.clock()
             if left <= 0:
-                raise SessionError(f"timed out after {timeout_s:g} s waiting for {what}")
+                raise SessionError(f"timed out after {timeout_s:g} s waiting for {what}{self.signing_hint()}")
             for msg in self.pump(min(left, 0.1)):
                 if on_message is not None:
                     on_message(msg)
@@ -208,3 +266,7 @@ class Session:
             for msg in self.pump(min(left, 0.1)):
                 if on_message is not None:
                     on_message(msg)
+
+
+def _any_message(msg_id: int) -> bool:
+    return True

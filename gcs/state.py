@@ -36,6 +36,24 @@ MISSION_STATES = {0: "unknown", 1: "no mission", 2: "not started", 3: "active", 
 # (one sample is noise-dominated: about +-1 mm on this vehicle), for `ee goto --wait` and `log plot`.
 FINAL_WINDOW_S = 5.0
 LINK_TIMEOUT_S = 3.0  # MAVSDK: a vehicle without a HEARTBEAT for 3 s is disconnected
+SIGN_REJ = "SIGN_REJ"  # the vehicle's NAMED_VALUE_INT: frames its signing check refused
+
+
+def _text(field) -> str:
+    if isinstance(field, (bytes, bytearray)):
+        field = bytes(field).split(b"\0", 1)[0].decode("ascii", "replace")
+    return field.split("\0", 1)[0]
+
+
+def signing_text(st: "VehicleState", have_key: bool) -> str:
+    """What the frames seen so far say about the vehicle's signing, for the status views."""
+    if st.signed_frames == 0:
+        return "off (its messages are unsigned)" if st.unsigned_frames else "unknown (nothing heard)"
+    if not have_key:
+        return "on (its messages are signed; no --key-file to check them)"
+    if st.verified_frames:
+        return "on, with this key"
+    return "on, with ANOTHER key (its signatures fail with this one)"
 
 
 def px4_mode(custom_mode: int) -> tuple[int, int]:
@@ -74,6 +92,11 @@ class VehicleState:
     latest: dict = field(default_factory=dict)  # message type -> last message
     statustexts: list = field(default_factory=list)  # (now, severity, text), last 20
     reached: list = field(default_factory=list)  # MISSION_ITEM_REACHED seqs, in order
+    signed_frames: int = 0  # frames with a MAVLink 2 signature ...
+    verified_frames: int = 0  # ... of which verified with our key
+    unsigned_frames: int = 0
+    sign_rejected: int | None = None  # the vehicle's count of frames it refused (NAMED_VALUE_INT SIGN_REJ)
+    _text_parts: dict = field(default_factory=dict, repr=False)  # STATUSTEXT id -> chunks so far
 
     def update(self, msg, now: float) -> None:
         if msg.get_srcSystem() != self.sysid:
@@ -81,18 +104,43 @@ class VehicleState:
         self.messages += 1
         if self.first_seen is None:
             self.first_seen = now
+        header = getattr(msg, "_header", None)
+        if header is not None and header.incompat_flags & 0x01:
+            self.signed_frames += 1
+            self.verified_frames += bool(getattr(msg, "_signed", False))
+        else:
+            self.unsigned_frames += 1
         t = msg.get_type()
+        if t == "NAMED_VALUE_INT" and _text(msg.name) == SIGN_REJ:
+            self.sign_rejected = msg.value
         if t == "HEARTBEAT":
             if msg.get_srcComponent() != M.MAV_COMP_ID_AUTOPILOT1:
                 return  # a camera's or companion's heartbeat is not the vehicle's
             self.heartbeat = msg
             self.last_heartbeat = now
         elif t == "STATUSTEXT":
-            self.statustexts.append((now, msg.severity, statustext_of(msg)))
+            text = self._statustext(msg)
+            if text is None:
+                return  # a chunk of a longer text: the rest is still to come
+            self.statustexts.append((now, msg.severity, text))
             del self.statustexts[:-20]
         elif t == "MISSION_ITEM_REACHED":
             self.reached.append(msg.seq)
         self.latest[t] = msg
+
+    def _statustext(self, msg) -> str | None:
+        """The text of a STATUSTEXT; MAVLink 2 chunks (same non-zero id, the last one shorter than 50
+        bytes) are joined, None until the last has come."""
+        raw = _text(msg.text)
+        text_id = getattr(msg, "id", 0)
+        if not text_id:
+            return raw.strip()
+        parts = self._text_parts.setdefault(text_id, [])
+        parts.append(raw)
+        if len(raw.encode()) >= 50 and len(parts) < 255:
+            return None
+        del self._text_parts[text_id]
+        return "".join(parts).strip()
 
     # -- derived -------------------------------------------------------------------------------
     @property
@@ -149,6 +197,10 @@ class VehicleState:
         link = "no heartbeat" if age is None else ("OK" if age <= LINK_TIMEOUT_S else "LOST")
         add(("link", "heartbeat", link + ("" if age is None else f", {age:.1f} s ago")))
         add(("link", "messages", str(self.messages)))
+        if self.signed_frames:
+            add(("link", "signing", "signed" + (f", {self.verified_frames} verified" if self.verified_frames else "")))
+        if self.sign_rejected is not None:
+            add(("link", "rejected by vehicle", f"{self.sign_rejected} frames (failed its signing check)"))
         s = L.get("SYS_STATUS")
         b = L.get("BATTERY_STATUS")
         if s is not None or b is not None:

@@ -41,6 +41,7 @@ class Options:
     connect: str
     sysid: int | None
     timeout: float
+    key_file: Path | None = None
 
 
 _opts = Options(DEFAULT_URL, None, 5.0)
@@ -55,10 +56,25 @@ def root(
                                               help="The vehicle's MAVLink system id (default: the first "
                                                    "autopilot heard).")] = None,
     timeout: Annotated[float, typer.Option("--timeout", help="Seconds to wait for the vehicle's HEARTBEAT.")] = 5.0,
+    key_file: Annotated[Path | None, typer.Option("--key-file", envvar="AMV_GCS_KEY_FILE",
+                                                  help="MAVLink 2 signing key file: sign everything sent, accept "
+                                                       "only frames signed with it (never printed).")] = None,
 ) -> None:
     if not (math.isfinite(timeout) and timeout > 0):
         fail(f"--timeout must be a positive number of seconds, got {timeout:g}")
-    _opts.connect, _opts.sysid, _opts.timeout = connect, sysid, timeout
+    _opts.connect, _opts.sysid, _opts.timeout, _opts.key_file = connect, sysid, timeout, key_file
+
+
+def signing_key() -> bytes | None:
+    """The --key-file key (None without the option); a bad file is a one-line error."""
+    from gcs.keys import KeyFileError, load_key
+
+    if _opts.key_file is None:
+        return None
+    try:
+        return load_key(_opts.key_file)
+    except KeyFileError as e:
+        fail(str(e))
 
 
 # -- plumbing ---------------------------------------------------------------------------------------
@@ -71,11 +87,17 @@ def note(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
+_FROM_OPTIONS = object()
+
+
 @contextlib.contextmanager
-def vehicle(tlog_path: Path | None = None) -> Iterator[Session]:
-    """A session connected to the vehicle; failures become one-line errors."""
+def vehicle(tlog_path: Path | None = None, key=_FROM_OPTIONS, strict: bool = True) -> Iterator[Session]:
+    """A session connected to the vehicle (signing with ``key``, by default the --key-file one); failures
+    become one-line errors."""
     from gcs.tlog import TlogError, TlogWriter
 
+    if key is _FROM_OPTIONS:
+        key = signing_key()
     try:
         url = parse_url(_opts.connect)
     except LinkError as e:
@@ -87,7 +109,7 @@ def vehicle(tlog_path: Path | None = None) -> Iterator[Session]:
         except TlogError as e:
             fail(str(e))
     try:
-        session = Session.open(url, sysid=_opts.sysid, tlog=writer)
+        session = Session.open(url, sysid=_opts.sysid, tlog=writer, key=key, strict=strict)
     except LinkError as e:
         if writer is not None:
             writer.close()
