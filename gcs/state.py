@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 
 from mavlink_dialect import mavlink
 
-from gcs.protocol import statustext_of
 
 M = mavlink
 

@@ -2,11 +2,20 @@
 
     amv-sitl [--instance I] [--speed-factor F | --lockstep-max] [--scenario FILE] [--viewer]
              [--seed N] [--gains G] [--state S] [--duration S --out DIR]
+             [--signing KEYFILE [--unsigned-link api]]
 
 Prints the MAVLink endpoints, forwards Ctrl-C / SIGTERM to both processes and stops them cleanly
 (children also get SIGTERM if the launcher itself dies: no orphans). With `--duration S --out DIR`
 both stop after S simulated seconds and the launcher writes the same metrics.json,
 timeseries.csv and figures as `amv-sim`, from the two processes' records.
+
+Signing (MAVLink 2, as PX4 SITL): by default the vehicle has no key, unless one was provisioned with
+SETUP_SIGNING (`amv-gcs signing setup`) into its key file in the state folder
+($XDG_STATE_HOME/amv/mavlink/mavlink-signing-key-I.bin, PX4's rootfs/mavlink/ file), where it
+persists. `--signing KEYFILE` provisions both ends for this run only: the vehicle starts with that key
+(KEYFILE is created, random and owner-only, if it does not exist) and the `--run` command gets
+AMV_GCS_KEY_FILE=KEYFILE, so amv-gcs signs. MAVSDK cannot sign: `--unsigned-link api` lets the API
+link (bound to 127.0.0.1 then) accept unsigned frames.
 """
 
 from __future__ import annotations
@@ -105,6 +114,13 @@ def main_command(
                                                 "else $XDG_STATE_HOME/amv/logs).")] = None,
     run_cmd: Annotated[str | None, typer.Option("--run", help="Run this command against the stack (e.g. a mission "
                                                 "script), then stop; exit with its code.")] = None,
+    signing: Annotated[Path | None, typer.Option("--signing", metavar="KEYFILE",
+                                                 help="Sign with this key (created if missing) on the vehicle "
+                                                      "for this run, and give it to --run as "
+                                                      "AMV_GCS_KEY_FILE.")] = None,
+    unsigned_link: Annotated[str | None, typer.Option(help="With a key, the vehicle still accepts unsigned frames "
+                                                      "on this link (api: MAVSDK cannot sign), bound to "
+                                                      "127.0.0.1.")] = None,
 ) -> None:
     """Run plant and autopilot as two processes on the PX4 simulator MAVLink API."""
     from sim.cli import prepare_out_dir
@@ -137,6 +153,8 @@ def main_command(
             fail(str(e))
         if duration is None and out is not None:
             duration = sc.autopilot.duration_s
+    if unsigned_link is not None and unsigned_link not in ("api", "gcs"):
+        fail(f"--unsigned-link {unsigned_link!r}: choose api or gcs")
     port = SIM_BASE_PORT + instance
     if not port_free(port):
         fail(f"TCP port {port} is busy: another simulator (instance {instance}) is running? "
@@ -155,13 +173,13 @@ def main_command(
     else:  # a PX4-style session: the real Pelican on the ground, tuned gains, parameters kept
         plant_argv += ["--preset", "realistic", "--keyframe", "ground"]
         if params_file is None:
-            state_dir = Path(os.environ.get("XDG_STATE_HOME", Path.home() / ".local" / "state")) / "amv"
+            state_dir = state_folder()
             state_dir.mkdir(parents=True, exist_ok=True)
             params_file = state_dir / f"parameters-{instance}.params"
         ap_argv += ["--params-file", str(params_file)]
+    ap_argv += signing_argv(instance, work, signing, unsigned_link)
     if ulog_dir is None:
-        ulog_dir = out / "ulog" if out is not None else (
-            Path(os.environ.get("XDG_STATE_HOME", Path.home() / ".local" / "state")) / "amv" / "logs")
+        ulog_dir = out / "ulog" if out is not None else state_folder() / "logs"
     ap_argv += ["--ulog-dir", str(ulog_dir)]
     # Loss timeouts in sensor time, scaled as PX4's rcS does; lockstep-max has no fixed factor,
     # so it is given the highest it reaches here (about 30x).
@@ -199,8 +217,9 @@ def main_command(
               f"ground links: MAVSDK/API udp://:{14540 + instance}, GCS udp://:14550", flush=True)
         ap = kids.start("autopilot", ap_argv)
         if run_argv is not None:
+            env = dict(os.environ, AMV_GCS_KEY_FILE=str(signing)) if signing is not None else None
             try:
-                job = subprocess.Popen(run_argv, preexec_fn=_die_with_parent)
+                job = subprocess.Popen(run_argv, preexec_fn=_die_with_parent, env=env)
             except OSError as e:
                 fail(f"cannot run {run_argv[0]!r}: {e.strerror or e}")
             while job.poll() is None and not stopping["flag"]:
@@ -244,6 +263,51 @@ def main_command(
     if out is not None and rc == 0:
         rc = write_results(plant_rec, ap_rec, out, wall, sc)
     raise typer.Exit(rc)
+
+
+def state_folder() -> Path:
+    """Where the vehicles keep their state between runs (parameters, flight logs, signing keys)."""
+    return Path(os.environ.get("XDG_STATE_HOME", Path.home() / ".local" / "state")) / "amv"
+
+
+def vehicle_key_file(instance: int) -> Path:
+    """The vehicle's own key file in the state folder (PX4 SITL: rootfs/mavlink/mavlink-signing-key.bin)."""
+    return state_folder() / "mavlink" / f"mavlink-signing-key-{instance}.bin"
+
+
+def signing_argv(instance: int, work: Path, key_file: Path | None, unsigned_link: str | None) -> list[str]:
+    """The autopilot's signing options; with ``key_file`` the vehicle gets that key for this run only (a key
+    file of its own in the run's folder), as if SETUP_SIGNING had provisioned it over a trusted link."""
+    from autopilot.mavlink.signing import KeyStore, KeyStoreError
+    from gcs.keys import KeyFileError, key_id, load_or_create
+    from mavlink_dialect import signing_timestamp
+
+    argv: list[str] = []
+    if key_file is None:
+        store = vehicle_key_file(instance)
+        try:
+            has_key = KeyStore(store).load()[0] is not None
+        except KeyStoreError as e:
+            fail(str(e))
+        if has_key:
+            print(f"amv-sitl: the vehicle has a signing key ({store}): unsigned peers such as MAVSDK are refused "
+                  "(--unsigned-link api, or `amv-gcs signing remove`)", flush=True)
+    else:
+        try:
+            key, created = load_or_create(key_file)
+        except KeyFileError as e:
+            fail(str(e))
+        store = work / "mavlink-signing-key.bin"
+        try:
+            KeyStore(store).save(key, signing_timestamp(time.time()))
+        except KeyStoreError as e:
+            fail(str(e))
+        print(f"amv-sitl: signing with key id {key_id(key)} ({'created ' if created else ''}{key_file}) on the "
+              f"vehicle; ground: amv-gcs --key-file {key_file} ...", flush=True)
+    argv += ["--signing-key-file", str(store)]
+    if unsigned_link is not None:
+        argv += ["--unsigned-link", unsigned_link, "--bind", f"{unsigned_link}=127.0.0.1"]
+    return argv
 
 
 def write_results(plant_rec: Path, ap_rec: Path, out: Path, wall_s: float, sc) -> int:

@@ -6,7 +6,8 @@ thread, for testing signing with `amv-gcs` and pymavlink over real sockets.
         v.policy.rejected, v.vehicle.params["ATT_RP_P"]
 
 It has no flight core input (no estimate, so it never arms), but parameters, missions, commands and
-signing behave as in the autopilot process: the same objects, clocked by time.monotonic.
+signing behave as in the autopilot process: the same objects, clocked by time.monotonic. Its HEARTBEAT
+comes at 10 Hz instead of 1 Hz, to keep the tests that wait for one short.
 """
 
 from __future__ import annotations
@@ -25,12 +26,13 @@ POLL_S = 0.01
 
 class GroundVehicle(threading.Thread):
     def __init__(self, gcs_port: int, key_file: Path | None = None, sysid: int = 1,
-                 unsigned_link: str | None = None):
+                 unsigned_link: str | None = None, heartbeat_hz: float = 10.0):
         super().__init__(daemon=True)
         self.gcs = ("127.0.0.1", gcs_port)
         self.policy = SigningPolicy(KeyStore(key_file) if key_file is not None else None, unsigned_link)
         self.vehicle = Vehicle(ParamStore("tuned"), "estimated", system_id=sysid, signing=self.policy)
         self.link = self.vehicle.ground.add_link("gcs", "normal")
+        self.link.intervals_us[0] = int(1e6 / heartbeat_hz)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(POLL_S)

@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 import random
 
-import pytest
 
 from mavlink_dialect import REJECT_BAD_SIGNATURE, REJECT_REPLAY, REJECT_UNSIGNED, Codec, _crc16, mavlink as M
 from mavlink_dialect import signing_timestamp
