@@ -28,6 +28,7 @@ test: setup
 bench: setup
 	$(BIN)/python bench/bench_inprocess.py
 	$(BIN)/python bench/bench_sitl.py
+	$(BIN)/python bench/bench_signing.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache

@@ -1,5 +1,17 @@
 """Shared plumbing of the mission scripts: argument parsing, connecting with MAVSDK 4.x (the
-native binding), waiting for the vehicle, and clean failure messages."""
+native binding), waiting for the vehicle, and clean failure messages.
+
+A vehicle with a MAVLink signing key (README "Security") refuses MAVSDK's commands: MAVSDK cannot
+sign (it reads the vehicle's signed telemetry, so it connects, and then every command times out).
+Two ways to fly one:
+
+- let the API link take unsigned frames, on this host only:
+  ``amv-sitl --signing KEY --unsigned-link api --run "python missions/takeoff_and_land.py"``, or on a
+  vehicle of its own ``amv-autopilot --unsigned-link api --bind api=127.0.0.1``;
+- or go by pymavlink, which signs: ``amv-gcs --key-file KEY mission upload missions/paper_reach.plan``
+  then ``amv-gcs --key-file KEY mission start --wait`` (the paper's mission), or a script with
+  ``mavutil.mavlink_connection(...).setup_signing(bytes.fromhex(open(KEY).read()))``.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +24,8 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 DEFAULT_URL = "udpin://0.0.0.0:14540"
+SIGNED_VEHICLE = ("A vehicle with a signing key refuses MAVSDK (it cannot sign): run it with --unsigned-link api "
+                  "(amv-sitl --signing KEY --unsigned-link api), or use amv-gcs --key-file KEY (see missions/_common.py).")
 
 
 class MissionFailed(Exception):
@@ -19,7 +33,7 @@ class MissionFailed(Exception):
 
 
 def parse_args(description: str, extra=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=description)
+    ap = argparse.ArgumentParser(description=description, epilog=SIGNED_VEHICLE)
     ap.add_argument("--connect", default=DEFAULT_URL, help=f"MAVSDK connection URL (default {DEFAULT_URL})")
     ap.add_argument("--timeout", type=float, default=120.0, help="give up after this many seconds")
     if extra is not None:

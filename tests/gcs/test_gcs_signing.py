@@ -18,7 +18,8 @@ from gcs.cli import main
 from gcs.keys import KeyFileError, key_id, load_key
 from gcs_fake_vehicle import free_udp_port
 from gcs_signed_vehicle import GroundVehicle
-from mavlink_dialect import REJECT_BAD_SIGNATURE, REJECT_UNSIGNED, _crc16, mavlink as M
+from autopilot.mavlink.ground import _chunks, statustext
+from mavlink_dialect import REJECT_BAD_SIGNATURE, REJECT_UNSIGNED, Codec, _crc16, mavlink as M
 
 HERE = Path(__file__).resolve().parent
 KEY = bytes(range(1, 33))
@@ -167,3 +168,30 @@ def test_a_signed_tlog_from_log_record_verifies_with_pymavlink(tmp_path, capsys)
     bad.write_bytes(bytes(data))
     t = peer("tlog", str(bad), "--key", KEY.hex())
     assert t["badsig"] == 1 and t["goodsig"] == r["messages"] - 1
+
+
+def test_the_status_view_shows_signing_and_the_vehicles_rejection_count():
+    from gcs.state import VehicleState, signing_text
+
+    vehicle = Codec(1, 1)
+    st = M.MAVLinkSigning()
+    st.secret_key, st.timestamp = KEY, 1000
+    vehicle.enable_signing(st, 0)
+    rx = Codec(255, 190)
+    rst = M.MAVLinkSigning()
+    rst.secret_key = KEY
+    rx.enable_signing(rst, 1)
+    state = VehicleState(1)
+    long_text = "Signing: rejected 1500 messages (total 1500 unsigned, 0 bad signature, 0 replayed); last PARAM_SET"
+    frames = [vehicle.pack(M.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)),
+              vehicle.pack(M.MAVLink_named_value_int_message(5, b"SIGN_REJ", 1500))]
+    frames += [vehicle.pack(m) for m in _chunks(statustext(M.MAV_SEVERITY_WARNING, long_text), 7)]
+    for m in rx.parse(b"".join(frames)):
+        state.update(m, 0.0)
+    rows = {(sec, f): v for sec, f, v in state.summary(0.0)}
+    n = 2 + len(_chunks(statustext(M.MAV_SEVERITY_WARNING, long_text), 7))
+    assert rows[("link", "signing")] == f"signed, {n} verified"
+    assert rows[("link", "rejected by vehicle")] == "1500 frames (failed its signing check)"
+    assert state.statustexts[-1][2] == long_text  # MAVLink 2 chunks joined again
+    assert signing_text(state, have_key=True) == "on, with this key"
+    assert signing_text(state, have_key=False) == "on (its messages are signed; no --key-file to check them)"

@@ -329,3 +329,56 @@ def test_rejections_are_counted_reported_at_most_every_10_s_and_logged(tmp_path)
     assert 14 <= len(counters) <= 16 and counters == sorted(counters) and counters[-1] >= 1400
     assert [text for _, _, text in logged if "rejected" in text] == [t for _, t in texts]
     assert b.policy.rejected[REJECT_UNSIGNED] == 1500 == b.policy.rejected_by_link["gcs"]
+
+
+# -- the process shell: amv-autopilot's options, the ULog ---------------------------------------------
+
+def test_the_unsigned_link_is_refused_on_a_non_local_address_unless_forced(capsys):
+    from autopilot.main import check_unsigned_link, main, parse_binds
+
+    # Given the default bind (0.0.0.0, as PX4 SITL: reachable from other hosts)
+    rc = main(["--unsigned-link", "api", "--duration", "1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--unsigned-link api: that link listens on 0.0.0.0, reachable from other hosts" in err
+    assert "--bind api=127.0.0.1" in err and "--force-unsigned-link" in err
+    # Bound to loopback it is allowed, as it is forced; a link that does not exist is an error
+    binds = parse_binds(["api=127.0.0.1"])
+    assert binds == {"api": "127.0.0.1", "gcs": "0.0.0.0"}
+    check_unsigned_link("api", binds, force=False)
+    check_unsigned_link("gcs", parse_binds([]), force=True)
+    for argv, text in ((["--unsigned-link", "telem2"], "--unsigned-link 'telem2': unknown ground link"),
+                       (["--bind", "telem2=127.0.0.1"], "unknown ground link 'telem2'"),
+                       (["--force-unsigned-link"], "--force-unsigned-link needs --unsigned-link")):
+        assert main(argv + ["--duration", "1"]) == 2 and text in capsys.readouterr().err
+
+
+def test_a_corrupt_vehicle_key_file_stops_the_autopilot_with_one_line(tmp_path, capsys):
+    from autopilot.main import main
+
+    bad = tmp_path / "mavlink-signing-key.bin"
+    bad.write_bytes(bytes(12))
+    assert main(["--signing-key-file", str(bad), "--duration", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "has 12 bytes, expected 40" in err and "delete it to disable signing" in err
+
+
+def test_signing_texts_go_into_the_flights_ulog_as_logged_messages(tmp_path):
+    pyulog = pytest.importorskip("pyulog")
+    from autopilot.core import FlightCore
+    from autopilot.ulog import FlightLogger
+
+    params = ParamStore("tuned")
+    core = FlightCore(params, "estimated")
+    log = FlightLogger(tmp_path, core, params)
+    policy = SigningPolicy()
+    policy.on_text = log.message
+    policy.rejected[REJECT_UNSIGNED] = 3
+    policy.poll(1_000)  # disarmed: no log is open, nothing written
+    core.arm()
+    log.after_step(2_000_000, type("Out", (), {"rotor_cmd": (0.0,) * 4, "joint_tau_nm": (0.0, 0.0)})())
+    policy.rejected[REJECT_UNSIGNED] = 5
+    policy.poll(20_000_000)
+    log.close()
+    msgs = pyulog.ULog(str(log.files[0])).logged_messages
+    assert [(m.timestamp, m.log_level_str(), m.message) for m in msgs] == [
+        (20_000_000, "WARNING", "Signing: rejected 2 messages (total 5 unsigned, 0 bad signature, 0 replayed)")]
