@@ -45,6 +45,10 @@ class NoVehicle(SessionError):
     pass
 
 
+class SigningMismatch(SessionError):
+    """The vehicle does not sign with our key: commands would be refused, or go unconfirmed."""
+
+
 def is_autopilot_heartbeat(msg) -> bool:
     return (msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1
             and msg.get_srcSystem() not in (0, GCS_SYSID) and msg.autopilot != M.MAV_AUTOPILOT_INVALID
@@ -115,8 +119,7 @@ class Session:
             return (f" ({bad} frames from the vehicle failed the signature check: it has another key, so it refuses "
                     "ours too)")
         if unsigned and not self.codec.signed_accepted:
-            return (" (the vehicle does not sign: it has no key and takes our signed frames, but its answers are "
-                    "refused here; `amv-gcs signing setup` installs this key on it)")
+            return " (the vehicle does not sign: it has no key; `amv-gcs signing setup` installs this one)"
         return ""
 
     def __enter__(self) -> "Session":
@@ -204,6 +207,15 @@ class Session:
         # The adopting heartbeat itself went through the state only if pump saw it after adoption.
         while self.state.heartbeat is None and self.clock() < deadline:
             self.pump(0.1)
+        hb = self.state.heartbeat
+        if self.signing is not None and self.strict and hb is not None and not getattr(hb, "_signed", False):
+            # Heartbeats pass unsigned (PX4's allowlist); nothing else of this vehicle would. Stop before a
+            # command goes out that it might carry out while its answer is refused here.
+            if hb._header.incompat_flags & 0x01:
+                raise SigningMismatch(f"vehicle {self.sysid} signs with another key than --key-file's: it refuses "
+                                      "our commands and we its answers")
+            raise SigningMismatch(f"vehicle {self.sysid} does not sign its messages (it has no key), so its answers "
+                                  "cannot be checked: `amv-gcs signing setup` installs the key, or leave out --key-file")
         self._heartbeat(self.clock())
         return self.state
 

@@ -195,3 +195,19 @@ def test_the_status_view_shows_signing_and_the_vehicles_rejection_count():
     assert state.statustexts[-1][2] == long_text  # MAVLink 2 chunks joined again
     assert signing_text(state, have_key=True) == "on, with this key"
     assert signing_text(state, have_key=False) == "on (its messages are signed; no --key-file to check them)"
+
+
+def test_a_command_with_a_key_is_not_sent_to_a_vehicle_that_does_not_sign_with_it(tmp_path, capsys):
+    # Its answers could not be checked: the vehicle would carry out an arm that amv-gcs reports as failed
+    port = free_udp_port()
+    conn = ["--connect", f"udpin:127.0.0.1:{port}", "--timeout", "3"]
+    k = key_file(tmp_path / "k.key", KEY)
+    with GroundVehicle(port) as v:
+        rc, _, err = run(capsys, *conn, "--key-file", str(k), "params", "set", "POS_X_P", "3.0")
+        assert rc == 1 and "vehicle 1 does not sign its messages (it has no key)" in err
+        assert v.vehicle.params["POS_X_P"] != 3.0 and v.link.received <= 2  # heartbeats only
+    vehicle_key = tmp_path / "v.bin"
+    vehicle_key.write_bytes(OTHER_KEY + bytes(8))
+    with GroundVehicle(port, key_file=vehicle_key) as v:
+        rc, _, err = run(capsys, *conn, "--key-file", str(k), "params", "set", "POS_X_P", "3.0")
+        assert rc == 1 and "vehicle 1 signs with another key than --key-file's" in err
