@@ -45,7 +45,7 @@ def key_file(path: Path, key: bytes) -> Path:
     return path
 
 
-def test_setup_status_rotate_and_remove_with_amv_gcs(tmp_path, capsys):
+def test_setup_status_rotate_and_remove_with_amv_gcs(tmp_path, capsys, monkeypatch):
     port = free_udp_port()
     vehicle_key = tmp_path / "vehicle" / "mavlink" / "mavlink-signing-key.bin"
     conn = ["--connect", f"udpin:127.0.0.1:{port}", "--timeout", "3"]
@@ -72,11 +72,9 @@ def test_setup_status_rotate_and_remove_with_amv_gcs(tmp_path, capsys):
         assert rc == 1 and "the vehicle signs its messages, so it refuses unsigned commands: give --key-file" in err
         assert v.policy.rejected[REJECT_UNSIGNED] >= 1
         # ... and works with it (AMV_GCS_KEY_FILE works as --key-file)
-        os.environ["AMV_GCS_KEY_FILE"] = str(k1)
-        try:
-            rc, out, _ = run(capsys, *conn, "params", "set", "POS_X_P", "9.5")
-        finally:
-            del os.environ["AMV_GCS_KEY_FILE"]
+        monkeypatch.setenv("AMV_GCS_KEY_FILE", str(k1))
+        rc, out, _ = run(capsys, *conn, "params", "set", "POS_X_P", "9.5")
+        monkeypatch.delenv("AMV_GCS_KEY_FILE")
         assert rc == 0 and out.startswith("POS_X_P = 9.5") and v.vehicle.params["POS_X_P"] == 9.5
         # Rotation: the new key is installed with a change signed with the old one
         rc, out, err = run(capsys, *conn, "--key-file", str(k1), "signing", "setup", "--new-key-file", str(k2))
