@@ -78,6 +78,9 @@ def test_signed_flight_with_the_unsigned_api_link(free_instance, record_flight_t
     v = subprocess.run([sys.executable, str(REPO / "tests" / "gcs" / "pymavlink_peer.py"), "tlog",
                         str(out / "flight.tlog"), "--key", k.hex()], capture_output=True, text=True, timeout=60)
     r = json.loads(v.stdout)
+    print(f"\nattack: {steps['attack']['sent']} unsigned frames sent, vehicle SIGN_REJ {rej[-1]}; tlog: "
+          f"{len(recs)} records, pymavlink: {r['goodsig']} good signatures, {r['badsig']} bad; by system "
+          f"{r['by_system']}")
     assert r["messages"] == len(recs) and r["badsig"] == 0 and r["bad_data"] == 0
     assert r["by_system"][str(sysid)] == {"verified": len(got), "unverified": 0}
     assert r["by_system"]["255"] == {"verified": sum(r.sent for r in recs), "unverified": 0}
