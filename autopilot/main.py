@@ -4,7 +4,7 @@
                   [--state estimated|truth] [--aid mocap|gps] [--set NAME=VALUE ...]
                   [--scenario FILE] [--duration S] [--record FILE]
                   [--signing-key-file FILE] [--unsigned-link api|gcs [--force-unsigned-link]]
-                  [--bind [LINK=]HOST ...]
+                  [--bind [LINK=]HOST ...] [--role onboard|fc] [--ground-links api,gcs,onboard]
 
 It connects to the simulator as PX4 does (retrying, saying that it waits), takes its clock from
 HIL_SENSOR time and answers each sample with one HIL_ACTUATOR_CONTROLS. `--sensors` is the same
@@ -16,6 +16,12 @@ its key (PX4: the SD card); a key there, or one set later with SETUP_SIGNING, si
 and refuses unsigned commands. `--unsigned-link` lets one link accept unsigned frames (MAVSDK cannot
 sign); it is refused unless that link is bound to a loopback address (`--bind api=127.0.0.1`) or
 `--force-unsigned-link` is given, and warned about at start.
+
+`--role fc` runs it as a flight controller only (PX4 on a vehicle whose companion computer runs
+the arm, `amv-companion`): no joints, no end-effector services, common.xml streams only.
+`--ground-links` picks PX4 SITL's UDP links: `api` 14580+I -> 14540+I (MAVSDK, offboard), `gcs`
+18570+I -> 14550 (QGroundControl), `onboard` 14280+I -> 14030+I (PX4's link for onboard
+computers; a companion's router serves the ground links instead).
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ import numpy as np
 import typer
 
 from autopilot.core import STATE_SOURCES, FlightCore
-from autopilot.vehicle import Vehicle
+from autopilot.vehicle import ROLES, Vehicle
 from autopilot.mavlink.endpoint import EndpointError, open_endpoint, parse_uri
 from autopilot.mavlink.signing import KeyStore, KeyStoreError, SigningPolicy, readable_by_others
 from autopilot.mavlink.sim_link import SimLink
@@ -144,6 +150,10 @@ def main_command(
                                                       "ground link (api | gcs): MAVSDK cannot sign.")] = None,
     force_unsigned_link: Annotated[bool, typer.Option(help="Allow --unsigned-link on a link bound to a "
                                                       "non-loopback address.")] = False,
+    role: Annotated[str, typer.Option(help="onboard (the whole stack) | fc (flight controller only: the arm "
+                                           "and the end-effector services are a companion's).")] = "onboard",
+    ground_links: Annotated[str, typer.Option(help="UDP links to serve: api, gcs, onboard (comma-separated).")]
+    = "api,gcs",
     bind: Annotated[list[str], typer.Option("--bind", help="Address the ground links listen on (default "
                                             "0.0.0.0, as PX4 SITL): HOST for all, or LINK=HOST.")] = [],  # noqa: B006
 ) -> None:
@@ -168,6 +178,8 @@ def main_command(
         except ScenarioError as e:
             fail(str(e))
         gains, state, targets = sc.gains, sc.state, sc.targets
+        if role == "fc":
+            targets = ()  # the end-effector timeline is the companion's to fly
         overrides = {**sc.params, **overrides}
         if duration is None:
             duration = sc.duration_s
@@ -179,6 +191,12 @@ def main_command(
         fail("--state truth needs a simulator's ground truth: refused on a --sensors link")
     if aid not in AIDS:
         fail(f"unknown aiding source {aid!r} (choose from {', '.join(AIDS)})")
+    if role not in ROLES:
+        fail(f"unknown role {role!r} (choose from {', '.join(ROLES)})")
+    link_names = [n.strip() for n in ground_links.split(",") if n.strip()]
+    bad = [n for n in link_names if n not in GROUND_PORTS]
+    if bad:
+        fail(f"unknown ground link {bad[0]!r} (choose from {', '.join(GROUND_PORTS)})")
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         fail(f"--duration must be a positive number of seconds, got {duration}")
     overrides.setdefault("EST_AID", AIDS[aid])
@@ -195,10 +213,12 @@ def main_command(
     check_unsigned_link(unsigned_link, binds, force_unsigned_link)
     signing = open_signing(signing_key_file, unsigned_link)
     sys.exit(fly(uri, params, state, targets, scenario is not None, duration, record, instance, timing, spin_us,
-                 ground, params_file, speed_factor, remote_host, ulog_dir, signing, binds))
+                 ground, params_file, speed_factor, remote_host, ulog_dir, signing, binds, role, tuple(link_names)))
 
 
-GROUND_PORTS = {"api": (14580, 14540), "gcs": (18570, 14550)}  # (local base, remote base) as PX4 SITL
+# (local base, remote base, remote follows the instance, profile) as PX4 SITL's rcS
+GROUND_PORTS = {"api": (14580, 14540, True, "onboard"), "gcs": (18570, 14550, False, "normal"),
+                "onboard": (14280, 14030, True, "onboard")}
 DEFAULT_BIND = "0.0.0.0"  # PX4 SITL's
 
 
@@ -275,11 +295,12 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
         record: Path | None, instance: int, timing: Path | None = None, spin_us: float = 300.0,
         ground: bool = True, params_file: Path | None = None, speed_factor: float = 1.0,
         remote_host: str = "127.0.0.1", ulog_dir: Path | None = None, signing: SigningPolicy | None = None,
-        binds: dict[str, str] | None = None) -> int:
+        binds: dict[str, str] | None = None, role: str = "onboard",
+        link_names: tuple[str, ...] = ("api", "gcs")) -> int:
     signing = signing if signing is not None else SigningPolicy()
     binds = binds or dict.fromkeys(GROUND_PORTS, DEFAULT_BIND)
     signing.set_unix_time(time.time())
-    vehicle = Vehicle(params, state, system_id=instance + 1, params_file=params_file, signing=signing)
+    vehicle = Vehicle(params, state, system_id=instance + 1, params_file=params_file, signing=signing, role=role)
     for w in vehicle.load_warnings:
         log(f"parameters: {w}")
     vehicle.scale_failsafe_timeouts(speed_factor)
@@ -292,13 +313,15 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
     signing.on_text = flight_log.message
     links = []
     if ground:
-        for name, profile in (("api", "onboard"), ("gcs", "normal")):
-            local, remote = GROUND_PORTS[name]
-            remote_port = remote + instance if name == "api" else remote
+        told = []
+        for name in link_names:
+            local, remote, per_instance, profile = GROUND_PORTS[name]
+            remote_port = remote + instance if per_instance else remote
             sock = open_ground_socket(local + instance, binds[name])
             links.append((vehicle.ground.add_link(name, profile), sock, (remote_host, remote_port)))
-        log(f"ground links: MAVSDK/API udp {14580 + instance} -> {14540 + instance}, GCS udp {18570 + instance} -> 14550, "
-            f"MAV_SYS_ID {instance + 1}")
+            told.append(f"{name} udp {local + instance} -> {remote_port}")
+        log(f"ground links: {', '.join(told)}, MAV_SYS_ID {instance + 1}"
+            + (", flight-controller role" if role == "fc" else ""))
         log_signing(signing, binds)
 
     def on_step(t_us: int, out) -> None:
@@ -355,7 +378,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
             if hasattr(ep, "spin_s"):
                 ep.spin_s = spin_us * 1e-6
             link = SimLink(core, system_id=instance + 1, component_id=1, on_step=on_step, before_step=before_step,
-                           on_gps=vehicle.on_gps)
+                           on_gps=vehicle.on_gps, joints=vehicle.ee_services)
             ep.send(link.connected())
             done = False
             while not stop["flag"]:

@@ -39,8 +39,10 @@ STATE_NO_MISSION, STATE_NOT_STARTED, STATE_ACTIVE, STATE_PAUSED, STATE_COMPLETE 
 
 
 class Navigator:
-    def __init__(self, items: Callable[[], list], get_current: Callable[[], int], set_current: Callable[[int], None]):
+    def __init__(self, items: Callable[[], list], get_current: Callable[[], int], set_current: Callable[[int], None],
+                 ee_items: bool = True):
         self._items = items
+        self.supported = SUPPORTED if ee_items else SUPPORTED - {EE_WAYPOINT}  # fc role: as PX4
         self._get_current = get_current
         self._set_current = set_current
         self.reached: list[int] = []  # items reached since the last look (MISSION_ITEM_REACHED)
@@ -63,7 +65,7 @@ class Navigator:
         if mission_type != M.MAV_MISSION_TYPE_MISSION:
             return M.MAV_MISSION_ACCEPTED, ""  # fence and rally points are stored, not flown
         for it in items:
-            if it.command not in SUPPORTED:
+            if it.command not in self.supported:
                 return M.MAV_MISSION_UNSUPPORTED, f"item {it.seq}: command {it.command} not supported"
             if it.command in POSITIONAL and it.frame not in GLOBAL_AMSL + GLOBAL_REL + LOCAL:
                 return M.MAV_MISSION_UNSUPPORTED_FRAME, f"item {it.seq}: frame {it.frame} not supported"

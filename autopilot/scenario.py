@@ -16,7 +16,8 @@ from autopilot.core import STATE_SOURCES
 from autopilot.params import PRESETS, ParamError, ParamStore
 from autopilot.topics import EeTarget
 
-TOP_LEVEL = {"name", "description", "run", "vehicle", "sensors", "disturbance", "autopilot", "targets"}
+TOP_LEVEL = {"name", "description", "run", "vehicle", "sensors", "disturbance", "autopilot", "targets",
+             "fc_link"}  # [fc_link]: the companion's (companion/scenario.py)
 _AUTOPILOT_KEYS = {"gains", "state", "params"}
 _TARGET_KEYS = {"time_s", "ee_ned_m", "yaw_deg", "pitch_deg"}
 _RUN_KEYS = {"duration_s"}

@@ -19,14 +19,26 @@ from autopilot.mavlink.telemetry import GpsFix
 from autopilot.navigator import Navigator
 from autopilot.params import ParamStore
 
+ROLES = ("onboard", "fc")
 # Without GPS (motion capture only) the local frame is tied to PX4's default home.
 DEFAULT_ORIGIN = LocalOrigin(47.397742, 8.545594, 488.0)
 ORIGIN_WAIT_US = 2_000_000
 
 
 class Vehicle:
+    """`role` "onboard": the whole stack (CLIK, the arm, the end-effector services). "fc": a
+    flight controller only, as PX4 is on a vehicle whose companion computer runs the arm (the
+    `amv-companion` deployment): no joints are read or driven, no end-effector command, setpoint
+    or mission item is accepted (refused as PX4 refuses what it does not know), and only common.xml
+    messages are streamed."""
+
     def __init__(self, params: ParamStore, state_source: str = "estimated", system_id: int = 1,
-                 params_file: Path | None = None, component_id: int = 1, signing: SigningPolicy | None = None):
+                 params_file: Path | None = None, component_id: int = 1, signing: SigningPolicy | None = None,
+                 role: str = "onboard"):
+        if role not in ROLES:
+            raise ValueError(f"unknown role {role!r} (choose from {', '.join(ROLES)})")
+        self.role = role
+        self.ee_services = role == "onboard"
         self.params = params
         self.system_id = system_id
         self.component_id = component_id
@@ -36,7 +48,7 @@ class Vehicle:
         self.load_warnings = self.params_service.load() if params_file is not None else []
         self.missions = MissionServer(system_id, component_id, validate=self._validate, on_change=self._mission_changed)
         self.navigator = Navigator(lambda: self.missions.items(0), lambda: self.missions.current_seq,
-                                   self.missions.set_current)
+                                   self.missions.set_current, ee_items=self.ee_services)
         self.commander = Commander(self.core, params, self.navigator)
         self.ground = GroundLinks(self, signing)
         self.boot_us: int = 0

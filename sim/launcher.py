@@ -3,6 +3,14 @@
     amv-sitl [--instance I] [--speed-factor F | --lockstep-max] [--scenario FILE] [--viewer]
              [--seed N] [--gains G] [--state S] [--duration S --out DIR]
              [--signing KEYFILE [--unsigned-link api]]
+             [--companion [--fc-latency-ms MS] [--fc-jitter-ms MS] [--fc-loss P]]
+
+`--companion` is the deployment with a companion computer, as three processes: the plant with the
+arm's servos on an emulated Dynamixel bus, the autopilot as a flight controller only (`--role fc`,
+PX4's onboard link 14280+I -> 14030+I and nothing else), and `amv-companion` (CLIK, the joint loop
+on the servo bus, component 191), whose router serves the ground links (MAVSDK udp://:14540+I,
+QGroundControl 14550). The flight-controller link can be impaired (`--fc-*`, or a scenario's
+[fc_link] table); with `--out` the companion records it as OUT/fc_link.tlog.
 
 Prints the MAVLink endpoints, forwards Ctrl-C / SIGTERM to both processes and stops them cleanly
 (children also get SIGTERM if the launcher itself dies: no orphans). With `--duration S --out DIR`
@@ -52,6 +60,17 @@ def _die_with_parent() -> None:
 def port_free(port: int) -> bool:
     s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        s.bind(("0.0.0.0", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def udp_port_free(port: int) -> bool:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         s.bind(("0.0.0.0", port))
         return True
@@ -121,6 +140,11 @@ def main_command(
     unsigned_link: Annotated[str | None, typer.Option(help="With a key, the vehicle still accepts unsigned frames "
                                                       "on this link (api: MAVSDK cannot sign), bound to "
                                                       "127.0.0.1.")] = None,
+    companion: Annotated[bool, typer.Option("--companion", help="Flight controller + amv-companion + servo bus "
+                                                                "(the companion-computer deployment).")] = False,
+    fc_latency_ms: Annotated[float | None, typer.Option(help="--companion: added FC-link latency (ms).")] = None,
+    fc_jitter_ms: Annotated[float | None, typer.Option(help="--companion: added FC-link jitter (ms).")] = None,
+    fc_loss: Annotated[float | None, typer.Option(help="--companion: FC-link datagram loss (0..1).")] = None,
 ) -> None:
     """Run plant and autopilot as two processes on the PX4 simulator MAVLink API."""
     from sim.cli import prepare_out_dir
@@ -159,6 +183,22 @@ def main_command(
     if not port_free(port):
         fail(f"TCP port {port} is busy: another simulator (instance {instance}) is running? "
              f"Stop it or use --instance")
+    if companion and (signing is not None or unsigned_link is not None):
+        fail("--signing and --unsigned-link are not available with --companion yet (the companion's links do "
+             "not sign)")
+    if not companion and any(v is not None for v in (fc_latency_ms, fc_jitter_ms, fc_loss)):
+        fail("--fc-latency-ms, --fc-jitter-ms and --fc-loss need --companion")
+    if companion:
+        from companion.scenario import FcLink
+        from companion.scenario import ScenarioError as LinkError
+
+        try:
+            FcLink().override(fc_latency_ms, fc_jitter_ms, fc_loss)
+        except LinkError as e:
+            fail(str(e))
+        for p in (14030 + instance, 14280 + instance):
+            if not udp_port_free(p):
+                fail(f"UDP port {p} is busy: another companion or autopilot (instance {instance}) is running?")
     if out is not None:
         out = prepare_out_dir(out)
     py = sys.executable
@@ -198,6 +238,23 @@ def main_command(
     if out is not None:
         plant_argv += ["--record", str(plant_rec)]
         ap_argv += ["--record", str(ap_rec)]
+    comp_argv = None
+    if companion:
+        bus_path = work / "servo_bus"
+        plant_argv += ["--servo-bus", str(bus_path)]
+        ap_argv += ["--role", "fc", "--ground-links", "onboard"]
+        comp_gains = gains or (sc.autopilot.gains if sc is not None else "tuned")
+        # The bus paces the companion in lockstep; a held servo read may wait up to the plant's
+        # lockstep timeout for the flight controller, so the servo timeout is longer than that.
+        comp_argv = [py, "-m", "companion.main", "--instance", str(instance), "--servo-bus", str(bus_path),
+                     "--clock", "bus", "--bus-timeout-ms", "1000", "--gains", comp_gains]
+        if sc is not None:
+            comp_argv += ["--scenario", str(sc.path)]
+        for flag, v in (("--fc-latency-ms", fc_latency_ms), ("--fc-jitter-ms", fc_jitter_ms), ("--fc-loss", fc_loss)):
+            if v is not None:
+                comp_argv += [flag, repr(v)]
+        if out is not None:
+            comp_argv += ["--fc-tlog", str(out / "fc_link.tlog")]
 
     kids = Children()
     stopping = {"flag": False}
@@ -213,9 +270,12 @@ def main_command(
         plant = kids.start("plant", plant_argv)
         if not wait_listening(port, plant):
             fail(f"the plant did not start listening on TCP port {port} (exit code {plant.poll()})")
-        print(f"amv-sitl: instance {instance}: simulator (plant) on TCP {port}; autopilot MAV_SYS_ID {instance + 1}; "
-              f"ground links: MAVSDK/API udp://:{14540 + instance}, GCS udp://:14550", flush=True)
+        print(f"amv-sitl: instance {instance}: simulator (plant) on TCP {port}; autopilot MAV_SYS_ID {instance + 1}"
+              + (" (flight controller) + amv-companion (component 191)" if companion else "")
+              + f"; ground links: MAVSDK/API udp://:{14540 + instance}, GCS udp://:14550", flush=True)
         ap = kids.start("autopilot", ap_argv)
+        if comp_argv is not None:
+            kids.start("companion", comp_argv)
         if run_argv is not None:
             env = dict(os.environ, AMV_GCS_KEY_FILE=str(signing)) if signing is not None else None
             try:
@@ -223,7 +283,7 @@ def main_command(
             except OSError as e:
                 fail(f"cannot run {run_argv[0]!r}: {e.strerror or e}")
             while job.poll() is None and not stopping["flag"]:
-                if plant.poll() is not None or ap.poll() is not None:
+                if any(p.poll() is not None for _, p in kids.procs):
                     print("amv-sitl: the stack stopped while the command ran", file=sys.stderr)
                     job.terminate()
                     break
@@ -240,8 +300,8 @@ def main_command(
         while not stopping["flag"]:
             if plant.poll() is not None and ap.poll() is not None:
                 break
-            if duration is None and (plant.poll() is not None or ap.poll() is not None):
-                break  # one died in an open-ended run: stop the other
+            if duration is None and any(p.poll() is not None for _, p in kids.procs):
+                break  # one died in an open-ended run: stop the others
             time.sleep(0.05)
         codes = {name: p.poll() for name, p in kids.procs}
         if duration is not None and not stopping["flag"]:

@@ -1,7 +1,14 @@
-"""`amv-plant`: the MuJoCo plant as a PX4 simulator (TCP 4560 + instance).
+"""`amv-plant`: the MuJoCo plant as a PX4 simulator (TCP 4560 + instance, or a serial port).
 
     amv-plant [--instance I] [--speed-factor F | --lockstep-max] [--scenario FILE] [--viewer]
               [--seed N] [--duration S] [--record FILE] [--wait-first-actuator]
+              [--serial DEVICE[:BAUD]] [--servo-bus PATH]
+
+`--serial` serves the simulator API on a serial port instead of TCP (PX4 HITL: the flight
+controller on USB or a UART, as `jmavsim -serial DEVICE BAUD`; default 921600 baud).
+`--servo-bus PATH` puts the arm's two servos on an emulated Dynamixel Protocol 2.0 bus: a
+pseudo-terminal whose slave device is linked at PATH, which a companion opens like a U2D2
+(`sitl/dynamixel.py` has the servo model); the joints then leave the HIL stream.
 """
 
 from __future__ import annotations
@@ -59,6 +66,9 @@ def main_command(
                                                       help="Do not step before the first reply.")] = False,
     lockstep_timeout: Annotated[float, typer.Option(help="Wall seconds to wait for each reply.")] = 0.5,
     pace_spin_ms: Annotated[float, typer.Option(help="Real-time pacing: spin this long before a step.")] = 1.5,
+    serial: Annotated[str | None, typer.Option("--serial", help="Serve a serial port (HITL): DEVICE[:BAUD].")] = None,
+    servo_bus: Annotated[Path | None, typer.Option(help="Put the arm's servos on a Dynamixel bus: a "
+                                                        "pseudo-terminal linked at this path.")] = None,
 ) -> None:
     """The MuJoCo plant behind the PX4 simulator MAVLink API."""
     if not (0 <= instance <= 9):
@@ -97,24 +107,61 @@ def main_command(
         plant.set_wind_force(sc.wind_force_ned_n)
     if not (math.isfinite(pace_spin_ms) and 0 <= pace_spin_ms <= 100):
         fail(f"--pace-spin-ms must be within 0..100, got {pace_spin_ms}")
+    device, baud = parse_serial(serial) if serial is not None else (None, 921600)
     cfg = ServerConfig(instance=instance, speed_factor=speed_factor, lockstep_timeout_s=lockstep_timeout,
                        pace_spin_s=pace_spin_ms * 1e-3,
-                       wait_first_actuator=wait_first_actuator, duration_s=duration, record_path=record, viewer=viewer)
-    server = PlantServer(plant, cfg, log=log)
+                       wait_first_actuator=wait_first_actuator, duration_s=duration, record_path=record, viewer=viewer,
+                       serial_device=device, serial_baud=baud)
+    bus = None
+    if servo_bus is not None:
+        from sitl.dynamixel import ServoBus
+        from sitl.servo_port import ServoBusPort
+
+        if not servo_bus.parent.is_dir():
+            fail(f"--servo-bus: folder {str(servo_bus.parent)!r} does not exist")
+        if servo_bus.exists() and not servo_bus.is_symlink():
+            fail(f"--servo-bus: {str(servo_bus)!r} exists and is not a link this program made")
+        try:
+            bus = ServoBusPort(ServoBus(step_us=plant.step_us), servo_bus)
+        except OSError as e:
+            fail(f"--servo-bus: cannot create {str(servo_bus)!r}: {e.strerror or e}")
+    server = PlantServer(plant, cfg, log=log, servo_bus=bus)
     try:
         server.bind()
     except PortBusy as e:
         fail(e.strerror)
     except OSError as e:
-        fail(f"cannot listen on TCP port {cfg.port}: {e.strerror or e}")
+        where = f"serial port {device}" if device else f"TCP port {cfg.port}"
+        fail(f"cannot open {where}: {e.strerror or e}")
     if viewer and not server.open_viewer():
         log("simulator: no display found; running headless")
     signal.signal(signal.SIGTERM, lambda *a: server.stop())
     signal.signal(signal.SIGINT, lambda *a: server.stop())
     pace = "lockstep-max" if speed_factor == 0 else f"speed factor {speed_factor:g}"
     log(f"simulator: {preset} vehicle at {keyframe}, seed {seed}, {pace}")
-    server.serve()
+    if bus is not None:
+        bus.start()
+        log(f"simulator: arm servos (Dynamixel Protocol 2.0, XM430-W350 ids 1, 2, 1 Mbps) on {bus.path}")
+    try:
+        server.serve()
+    finally:
+        if bus is not None:
+            st = bus.bus.stats
+            log(f"simulator: servo bus: {st.instructions} instructions, {st.goal_writes} goal writes, "
+                f"{st.crc_errors} CRC errors, {st.overruns} overruns, {st.misses} lockstep misses, "
+                f"longest cycle {st.wire_us_max:.0f} us on the wire")
+            bus.close()
     log(server.summary())
+
+
+def parse_serial(text: str) -> tuple[str, int]:
+    """DEVICE[:BAUD] (jMAVSim's default HITL rate 921600)."""
+    device, sep, baud = text.rpartition(":")
+    if not sep or not baud.isdigit():
+        device, baud = text, "921600"
+    if not device:
+        fail(f"--serial expects DEVICE[:BAUD], got {text!r}")
+    return device, int(baud)
 
 
 def main(argv: list[str] | None = None) -> int:

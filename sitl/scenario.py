@@ -16,7 +16,8 @@ from pathlib import Path
 from sitl.model.presets import PRESETS
 from sitl.plant import KEYFRAMES
 
-TOP_LEVEL = {"name", "description", "run", "vehicle", "sensors", "disturbance", "autopilot", "targets"}
+TOP_LEVEL = {"name", "description", "run", "vehicle", "sensors", "disturbance", "autopilot", "targets",
+             "fc_link"}  # [fc_link]: the companion's (companion/scenario.py)
 _TABLES = {
     "vehicle": {"preset", "keyframe", "payload_kg"},
     "sensors": {"noise", "seed", "gps", "mocap"},

@@ -1,7 +1,18 @@
-"""The plant behind TCP: the simulator end of the PX4 simulator MAVLink API.
+"""The plant behind TCP or a serial port: the simulator end of the PX4 simulator MAVLink API.
 
-The plant listens on TCP 4560 + instance and serves one flight stack at a time. Per sensor step:
-send the readings, wait for the HIL_ACTUATOR_CONTROLS that answers them, apply, integrate.
+The plant listens on TCP 4560 + instance (SITL), or serves a serial port (`serial_device`: HITL,
+a flight controller on USB or a UART, as jMAVSim's `-serial DEVICE BAUD` does), and serves one
+flight stack at a time. Per sensor step: send the readings, wait for the HIL_ACTUATOR_CONTROLS
+that answers them, apply, integrate.
+
+- Transports: `TcpTransport` accepts one client at a time; `SerialTransport` opens the device
+  (raw 8N1 at the baud rate) and treats the line as connected while it can be read; a device that
+  goes away (a flight controller rebooting on USB: EIO) is a disconnect, and the device path is
+  opened again when it is back.
+- With a servo bus (`servo_bus`, `sitl.servo_port.ServoBusPort`) the arm's servos are served on it
+  instead of HIL_ACTUATOR_CONTROLS channels 4-5 (those are then ignored, and ARM_JOINT_STATE is
+  not sent: the joint encoders are the servos'); each step also waits for the bus master's goal
+  (the bus's own lockstep, with the same timeout).
 
 - Before the first actuator message the plant freewheels (PX4 boots on the sensor stream before it
   answers): it waits for no reply and holds its initial commands (the trim, at the `hover`
@@ -20,10 +31,14 @@ import errno
 import os
 import selectors
 import socket
+import termios
 import time
+import tty
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
+
+import select
 
 import numpy as np
 
@@ -51,10 +66,119 @@ class ServerConfig:
     record_path: Path | None = None
     log_hz: float = 100.0
     viewer: bool = False
+    serial_device: str | None = None  # HITL: serve this serial port instead of TCP
+    serial_baud: int = 921600
 
     @property
     def port(self) -> int:
         return BASE_PORT + self.instance
+
+
+class TcpTransport:
+    """TCP 4560 + instance: one flight stack connects (PX4 SITL's simulator link)."""
+
+    def __init__(self, cfg: ServerConfig):
+        self.cfg = cfg
+        self.sock: socket.socket | None = None
+
+    def describe(self) -> str:
+        return f"TCP port {self.cfg.port}"
+
+    def bind(self) -> None:
+        s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((self.cfg.host, self.cfg.port))
+        except OSError as e:
+            s.close()
+            if e.errno == errno.EADDRINUSE:
+                raise PortBusy(e.errno, f"TCP port {self.cfg.port} is busy: another simulator (instance "
+                                        f"{self.cfg.instance}) is running? Use --instance to pick another") from None
+            raise
+        s.listen(1)
+        s.setblocking(False)
+        self.sock = s
+
+    def accept(self, timeout_s: float):
+        """(connection, who) or None."""
+        r, _, _ = select.select([self.sock], [], [], timeout_s)
+        if not r:
+            return None
+        try:
+            conn, addr = self.sock.accept()
+        except BlockingIOError:
+            return None
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        return conn, f"{addr[0]}:{addr[1]}"
+
+    def close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+
+
+class SerialConnection:
+    """A serial file descriptor with the socket calls the serving loop uses."""
+
+    def __init__(self, fd: int):
+        self.fd = fd
+
+    def fileno(self) -> int:
+        return self.fd
+
+    def setblocking(self, flag: bool) -> None:
+        os.set_blocking(self.fd, flag)
+
+    def recv(self, n: int) -> bytes:
+        return os.read(self.fd, n)  # EIO (device gone) is an OSError: the loop's disconnect
+
+    def send(self, data) -> int:
+        return os.write(self.fd, data)
+
+    def close(self) -> None:
+        try:
+            os.close(self.fd)
+        except OSError:
+            pass
+
+
+class SerialTransport:
+    """A serial port (HITL): raw, 8N1, at `serial_baud`."""
+
+    def __init__(self, cfg: ServerConfig):
+        self.cfg = cfg
+        self._told_missing = False
+
+    def describe(self) -> str:
+        return f"serial port {self.cfg.serial_device} at {self.cfg.serial_baud} baud"
+
+    def _open(self) -> int:
+        speed = getattr(termios, f"B{self.cfg.serial_baud}", None)
+        if speed is None:
+            raise OSError(errno.EINVAL, f"unsupported baud rate {self.cfg.serial_baud}")
+        fd = os.open(self.cfg.serial_device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        try:
+            tty.setraw(fd)
+            attrs = termios.tcgetattr(fd)
+            attrs[4] = attrs[5] = speed
+            termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        except termios.error as e:
+            os.close(fd)
+            raise OSError(errno.ENOTTY, f"{self.cfg.serial_device} is not a serial port ({e})") from None
+        return fd
+
+    def bind(self) -> None:
+        os.close(self._open())  # fail early on a missing device, a bad baud rate, no permission
+
+    def accept(self, timeout_s: float):
+        try:
+            fd = self._open()
+        except OSError:
+            time.sleep(timeout_s)  # not there (yet, or again): a USB device re-enumerating
+            return None
+        return SerialConnection(fd), self.cfg.serial_device
+
+    def close(self) -> None:
+        pass
 
 
 @dataclass
@@ -80,9 +204,11 @@ def sleep_until(deadline: float, spin_s: float = 0.0015) -> None:
 
 
 class PlantServer:
-    def __init__(self, plant: Plant, cfg: ServerConfig, log: Callable[[str], None] = print):
+    def __init__(self, plant: Plant, cfg: ServerConfig, log: Callable[[str], None] = print, servo_bus=None):
         self.plant = plant
         self.cfg = cfg
+        self.servo_bus = servo_bus  # sitl.servo_port.ServoBusPort: the arm on a Dynamixel bus
+        self.transport = SerialTransport(cfg) if cfg.serial_device else TcpTransport(cfg)
         self.log = log
         self.stats = ServerStats()
         self.link = PlantLink(plant.servo_torque_max_nm, plant.step_us, gps_epoch_us=int(time.time() * 1e6),
@@ -96,23 +222,12 @@ class PlantServer:
         self._log_period_us = int(round(1e6 / cfg.log_hz))
         self._rows: list[list[float]] = []
         self._viewer = None
-        self._sock: socket.socket | None = None
+        self._bound = False
 
     # -- setup --------------------------------------------------------------------------------
     def bind(self) -> None:
-        s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind((self.cfg.host, self.cfg.port))
-        except OSError as e:
-            s.close()
-            if e.errno == errno.EADDRINUSE:
-                raise PortBusy(e.errno, f"TCP port {self.cfg.port} is busy: another simulator (instance "
-                                        f"{self.cfg.instance}) is running? Use --instance to pick another") from None
-            raise
-        s.listen(1)
-        s.setblocking(False)
-        self._sock = s
+        self.transport.bind()
+        self._bound = True
 
     def stop(self) -> None:
         self._stop = True
@@ -127,30 +242,24 @@ class PlantServer:
 
     # -- main loop ----------------------------------------------------------------------------
     def serve(self) -> None:
-        if self._sock is None:
+        if not self._bound:
             self.bind()
-        self.log(f"simulator: waiting for a flight stack on TCP port {self.cfg.port}")
-        sel = selectors.DefaultSelector()
-        sel.register(self._sock, selectors.EVENT_READ)
+        self.log(f"simulator: waiting for a flight stack on {self.transport.describe()}")
         try:
             while not self._stop:
-                if not sel.select(timeout=0.2):
+                got = self.transport.accept(0.2)
+                if got is None:
                     continue
-                try:
-                    conn, addr = self._sock.accept()
-                except BlockingIOError:
-                    continue
-                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                conn, who = got
                 self.stats.connections += 1
-                self.log(f"simulator: flight stack connected from {addr[0]}:{addr[1]}")
+                self.log(f"simulator: flight stack connected from {who}")
                 self._serve_client(conn)
                 conn.close()
                 if not self._stop:
                     self.stats.disconnects += 1
                     self.log("simulator: flight stack disconnected; vehicle state kept, waiting for a new connection")
         finally:
-            sel.close()
-            self._sock.close()
+            self.transport.close()
             self._close_viewer()
             self.write_record()
 
@@ -173,8 +282,12 @@ class PlantServer:
                 return
             wall0 = time.perf_counter()
             sim0_us = plant.time_us
+            bus = self.servo_bus
             while not self._stop:
                 s = plant.sample()
+                if bus is not None:  # the joints are the servos': on the bus, not in the HIL stream
+                    bus.publish(s.time_us + HIL_TIME_ORIGIN_US, s.truth.q_rad, s.truth.qdot_rad_s)
+                    s = s._replace(joints=None)
                 if not self._send(conn, link.sample_bytes(s)):
                     return
                 expected = link.last_sample_time_usec
@@ -233,7 +346,11 @@ class PlantServer:
                     self.log(f"simulator: {cfg.duration_s:g} s of flight simulated, stopping")
                     self._stop = True
                     return
-                plant.apply(self.held_rotor, self.held_tau)
+                tau = self.held_tau
+                if bus is not None:
+                    bus.wait_command(cfg.lockstep_timeout_s)
+                    tau = bus.torques_nm()
+                plant.apply(self.held_rotor, tau)
                 plant.advance()
                 self.stats.steps += 1
                 if self._viewer is not None:

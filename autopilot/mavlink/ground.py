@@ -40,6 +40,7 @@ VEL_IGNORE = 0b111 << 3
 ACC_IGNORE = 0b111 << 6
 FORCE_SET = 512
 YAW_IGNORE = 1024
+DIALECT_STREAMS = (M.MAVLINK_MSG_ID_END_EFFECTOR_STATE, M.MAVLINK_MSG_ID_ARM_JOINT_STATE)
 
 
 @dataclass(eq=False)
@@ -83,7 +84,8 @@ class GroundLinks:
 
     def add_link(self, name: str, profile: str) -> Link:
         link = Link(name, profile, Codec(self.v.system_id, self.v.component_id))
-        link.intervals_us = {mid: int(1e6 / hz) for mid, hz in DEFAULT_RATES_HZ[profile].items()}
+        link.intervals_us = {mid: int(1e6 / hz) for mid, hz in DEFAULT_RATES_HZ[profile].items()
+                             if getattr(self.v, "ee_services", True) or mid not in DIALECT_STREAMS}
         link.intervals_us[M.MAVLINK_MSG_ID_HEARTBEAT] = 1_000_000
         self.links.append(link)
         self.signing.attach(name, link.codec)
@@ -123,8 +125,8 @@ class GroundLinks:
                                                target_component=msg.get_srcComponent())]
             return []
         if mid == M.MAVLINK_MSG_ID_TIMESYNC:
-            if msg.tc1 == 0:
-                return [M.MAVLink_timesync_message(tc1=now_us * 1000, ts1=msg.ts1)]
+            if msg.tc1 == 0:  # our clock since boot, as PX4 answers (hrt) and as time_boot_ms counts
+                return [M.MAVLink_timesync_message(tc1=max(1, now_us - v.boot_us) * 1000, ts1=msg.ts1)]
             return []
         if mid in (M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT):
             if not self._for_us(msg, broadcast_ok=msg.command in BROADCAST_COMMANDS):
@@ -138,6 +140,8 @@ class GroundLinks:
                 r = v.commander.set_mode(now_us, main, sub)
                 return [] if r.result == M.MAV_RESULT_ACCEPTED else [statustext(M.MAV_SEVERITY_WARNING, r.reason)]
             return [statustext(M.MAV_SEVERITY_WARNING, "SET_MODE without a PX4 custom mode ignored")]
+        if mid == M.MAVLINK_MSG_ID_SET_END_EFFECTOR_POSITION_TARGET and not getattr(v, "ee_services", True):
+            return []  # a flight controller only: a message it does not know
         if mid in (M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT,
                    M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_SET_END_EFFECTOR_POSITION_TARGET):
             if not self._for_us(msg):
@@ -229,7 +233,7 @@ class GroundLinks:
             return ACCEPTED
         if cmd == M.MAV_CMD_DO_FLIGHTTERMINATION:
             return c.terminate(now_us) if p[0] > 0.5 else ACCEPTED
-        if cmd == M.MAV_CMD_NAV_END_EFFECTOR_WAYPOINT:
+        if cmd == M.MAV_CMD_NAV_END_EFFECTOR_WAYPOINT and getattr(v, "ee_services", True):
             pos = self._ee_position(p[4], p[5], p[6], is_int, frame)
             if isinstance(pos, Result):
                 return pos

@@ -12,6 +12,8 @@
 Sensor groups of HIL_SENSOR are used only when all their `fields_updated` bits are set (PX4's
 rule: accel 0x7, gyro 0x38, mag 0x1C0, baro 0x1A00). Messages this link does not use are ignored.
 Plants without an arm send no ARM_JOINT_STATE; the core then flies the quadrotor alone.
+`joints=False` (the flight-controller role: the arm is the companion's) ignores joint readings
+from every message, so the core flies the quadrotor alone whatever the plant sends.
 """
 
 from __future__ import annotations
@@ -56,13 +58,14 @@ class SimLinkStats:
 class SimLink:
     def __init__(self, core: FlightCore, system_id: int = 1, component_id: int = 1,
                  on_step: Callable[[int, ActuatorOutputs], None] | None = None,
-                 before_step: Callable[[int], None] | None = None, on_gps=None):
+                 before_step: Callable[[int], None] | None = None, on_gps=None, joints: bool = True):
         self.core = core
+        self.joints = joints
         self.codec = Codec(system_id, component_id)
         # With ground truth the encoder stream is redundant (SIM_GROUND_TRUTH carries the joints);
         # the plant's command acknowledgements need no action.
         ignored = {mavlink.MAVLINK_MSG_ID_COMMAND_ACK}
-        if core.state_source == "truth":
+        if core.state_source == "truth" or not joints:
             ignored.add(mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE)
         self.codec.ignore_ids = frozenset(ignored)
         self.system_id = system_id
@@ -141,7 +144,7 @@ class SimLink:
             core.on_truth(t, tuple(msg.position), tuple(msg.velocity), tuple(msg.acceleration), tuple(msg.q),
                           tuple(msg.angular_velocity))
             jq, jv = msg.joint_position, msg.joint_velocity
-            if self.want_truth and math.isfinite(jq[0]) and math.isfinite(jq[1]):
+            if self.want_truth and self.joints and math.isfinite(jq[0]) and math.isfinite(jq[1]):
                 core.on_joints(t, (jq[0], jq[1]), (jv[0], jv[1]))
         elif mid == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
             if not self._truth_precise:
