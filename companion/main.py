@@ -208,7 +208,11 @@ def run(params, system_id: int, uris: dict, device: str, baud: int, ids, clock: 
                 now_us = wall_us()
                 if not arm.requested and now_us >= next_cycle_us:
                     next_cycle_us = max(next_cycle_us + period_us, now_us)
-                    arm.request_state()
+                    try:
+                        arm.request_state()
+                    except OSError as e:
+                        log(f"servo bus lost ({e.strerror or e}); stopping")
+                        break
             due = [d for d in (to_fc.next_due_us, from_fc.next_due_us) if d is not None]
             timeout = 0.05
             if clock == "wall":
@@ -216,16 +220,24 @@ def run(params, system_id: int, uris: dict, device: str, baud: int, ids, clock: 
             fds = list(by_fd) + ([arm.fileno()] if arm.requested else [])
             r, _, _ = select.select(fds, [], [], timeout)
             if arm.requested and arm.fileno() in r:
-                st = arm.read_state()
+                try:
+                    st = arm.read_state()
+                except OSError as e:  # the adapter unplugged, or the simulator's bus closed
+                    log(f"servo bus lost ({e.strerror or e}); stopping")
+                    break
                 if st is not None:
                     if clock == "bus":
                         now_us = ticks.update(st.tick_ms)
                     tau = c.servo_cycle(now_us, st.q_rad, st.qdot_rad_s)
-                    arm.write_torques(tau)
-                if clock == "bus":
-                    arm.request_state()  # answered at the plant's next step
-            elif clock == "bus" and arm.requested and not r:
-                pass  # the plant is busy (or waiting for the flight controller): keep waiting
+                    try:
+                        arm.write_torques(tau)
+                        if clock == "bus":
+                            arm.request_state()  # answered at the plant's next step
+                    except OSError as e:
+                        log(f"servo bus lost ({e.strerror or e}); stopping")
+                        break
+                elif clock == "bus":
+                    arm.request_state()
             for fd in r:
                 name = by_fd.get(fd)
                 if name is None:

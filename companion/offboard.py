@@ -109,10 +109,10 @@ class Offboard:
         hb = fc.heartbeat
         age = fc.state_age_us(now_us)
         if not fc.alive:
-            self._lose("flight controller link lost")
+            self._lose("FC link lost")
             return []
         if age is None or age > STATE_STALE_US:
-            self._lose("vehicle state stale")
+            self._lose("state stale")
             return []
         out = []
         if self.phase == "priming" and self._switch and now_us - self._since_us >= PRIME_US:
@@ -124,7 +124,7 @@ class Offboard:
                 if self._cmd.ok:
                     pass  # accepted: the next HEARTBEAT shows OFFBOARD
                 elif self._attempts >= SWITCH_ATTEMPTS:
-                    self._lose(f"OFFBOARD refused: {self._cmd.error}")
+                    self._lose("OFFBOARD refused")
                     return []
                 elif self._retry_at is None:
                     self._retry_at = now_us + RETRY_US
@@ -132,7 +132,7 @@ class Offboard:
                     self._ask(now_us)
         elif self.phase == "active":
             if hb is not None and not hb.offboard:
-                self._lose("the flight controller left OFFBOARD")
+                self._lose("FC left OFFBOARD")
                 return []
         elif self.phase == "priming" and not self._switch and hb is not None and hb.offboard:
             self.phase = "active"

@@ -345,7 +345,7 @@ class Companion:
     def _update_tasks(self, now_us: int) -> None:
         ob = self.offboard
         if self.task is not None and ob.phase == "lost" and self._mission_phase != "finishing":
-            self._end_task(f"offboard ended: {ob.reason}")
+            self._end_task(f"offboard ended, {ob.reason}")
         if self.task is not None and ob.active and self.bus.ee_target is None and self._task_target is not None:
             self._set_ee(self._task_target)  # OFFBOARD is on: CLIK takes the end-effector there
         if self.task == "stream" and now_us - self._stream_us > EE_STREAM_TIMEOUT_US:

@@ -193,6 +193,9 @@ class DynamixelArm:
             for i in self.models:
                 try:
                     self.ph.write1ByteTxOnly(self.port, i, ADDR_TORQUE_ENABLE, 0)
-                except Exception:
+                except Exception:  # noqa: BLE001 - the bus may be gone already; nothing to do
                     pass
-            self.port.closePort()
+            try:
+                self.port.closePort()
+            except OSError:
+                pass

@@ -474,10 +474,13 @@ class ServoBus:
 
     def _after_write(self, address: int, length: int) -> None:
         goal = any(address <= ITEMS[n].address < address + length for n in GOAL_ITEMS)
-        if address <= 64 < address + length or goal:
+        if goal:  # a goal that comes after the step's time on the wire takes effect a step late
             self._late = self.engaged and self._wire_us > self.step_us
             if self._late:
                 self.stats.overruns += 1
+            self._update_torques()
+        elif address <= 64 < address + length:  # Torque Enable acts at once
+            self._late, self._pending_tau = False, None
             self._update_torques()
         if goal:
             self.stats.goal_writes += 1

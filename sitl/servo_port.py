@@ -24,8 +24,9 @@ from sitl.dynamixel import ServoBus
 
 
 class ServoBusPort:
-    def __init__(self, bus: ServoBus, link_path: Path | None = None):
+    def __init__(self, bus: ServoBus, link_path: Path | None = None, capture: list | None = None):
         self.bus = bus
+        self.capture = capture  # if a list: ("in" | "out", bytes) of all bus traffic, for checking
         self.master, self._slave = os.openpty()
         tty.setraw(self._slave)
         tty.setraw(self.master)
@@ -65,6 +66,8 @@ class ServoBusPort:
             Path(self.link_path).unlink()
 
     def _write(self, data: bytes) -> None:
+        if data and self.capture is not None:
+            self.capture.append(("out", data))
         view = memoryview(data)
         while view:
             try:
@@ -88,6 +91,8 @@ class ServoBusPort:
             except OSError:
                 continue  # nobody has the slave open for the moment
             with self._cond:  # writes under the lock: the step's thread writes released replies too
+                if self.capture is not None:
+                    self.capture.append(("in", data))
                 self.bus.feed(data)
                 self._write(self.bus.take_output())
                 self._cond.notify_all()
