@@ -157,7 +157,7 @@ class SerialTransport:
             raise OSError(errno.EINVAL, f"unsupported baud rate {self.cfg.serial_baud}")
         fd = os.open(self.cfg.serial_device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         try:
-            tty.setraw(fd)
+            tty.setraw(fd, termios.TCSANOW)  # TCSANOW: keep what the flight controller already sent
             attrs = termios.tcgetattr(fd)
             attrs[4] = attrs[5] = speed
             termios.tcsetattr(fd, termios.TCSANOW, attrs)

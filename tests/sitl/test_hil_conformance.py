@@ -4,16 +4,25 @@ A real `PlantServer` runs in a background thread on a free port (instance 3..9);
 this file talks to it over TCP the way PX4's simulator_mavlink does (TCP_NODELAY, one HEARTBEAT
 with autopilot 12, one SET_MESSAGE_INTERVAL(115, 5000), one HIL_ACTUATOR_CONTROLS per id-0
 HIL_SENSOR) and checks what comes back against reference/px4_simulator_protocol.md §§1-3, 6.
+
+Every test runs over both transports: TCP (SITL) and a serial port (HITL, `amv-plant --serial`):
+a pseudo-terminal pair whose slave the plant opens by a stable link (as /dev/serial/by-id/...),
+and whose master is the flight controller's end. A serial "disconnect" is the device going away
+(a flight controller rebooting on USB) and coming back under the same link.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import random
 import select
 import socket
+import tempfile
 import threading
 import time
+import tty
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -41,23 +50,84 @@ SIM_GROUND_TRUTH = 45003
 # -- a plant server in a thread -----------------------------------------------------------------
 
 
+class SerialLine:
+    """The flight controller's end of a serial line to the plant: a pty master; the plant opens the
+    slave through `link` (re-pointed to a new pty by `replug`, as a USB device re-enumerating)."""
+
+    def __init__(self):
+        self.dir = tempfile.mkdtemp(prefix="amv-hitl-")
+        self.link = Path(self.dir) / "ttyFC0"
+        self.master = None
+        self.replug()
+
+    def replug(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(master)
+        tty.setraw(slave)  # raw from the start: bytes sent before the plant opens it are not cooked
+        if self.link.is_symlink():
+            self.link.unlink()
+        self.link.symlink_to(os.ttyname(slave))
+        self._slave = slave  # kept open until the plant has it (a pty without a slave reads EIO)
+        self.master = master
+
+    def unplug(self) -> None:
+        os.close(self.master)
+        os.close(self._slave)
+        self.link.unlink()
+
+
+class PtyConn:
+    """The socket calls the client uses, on a pty master."""
+
+    def __init__(self, line: SerialLine):
+        self.fd = line.master
+        self.line = line
+
+    def fileno(self) -> int:
+        return self.fd
+
+    def sendall(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view:
+            try:
+                view = view[os.write(self.fd, view):]
+            except BlockingIOError:
+                select.select([], [self.fd], [], 0.05)
+
+    def recv(self, n: int) -> bytes:
+        try:
+            return os.read(self.fd, n)
+        except OSError:
+            return b""
+
+    def close(self) -> None:
+        self.line.unplug()
+
+
 class ServerThread:
-    def __init__(self, preset: str = "paper", seed: int = 0, **cfg):
+    def __init__(self, preset: str = "paper", seed: int = 0, transport: str = "tcp", **cfg):
         self.plant = Plant(preset, seed=seed)
         self.logs: list[str] = []
         self.error: BaseException | None = None
-        instances = list(range(3, 10))
-        random.shuffle(instances)
-        for inst in instances:
-            server = PlantServer(self.plant, ServerConfig(instance=inst, host="127.0.0.1", speed_factor=0, **cfg),
-                                 log=self.logs.append)
-            try:
-                server.bind()
-            except PortBusy:
-                continue
-            break
+        self.transport = transport
+        self.line = SerialLine() if transport == "serial" else None
+        if self.line is not None:
+            server = PlantServer(self.plant, ServerConfig(host="127.0.0.1", speed_factor=0, serial_device=str(
+                self.line.link), serial_baud=921600, **cfg), log=self.logs.append)
+            server.bind()
         else:
-            pytest.skip("no free simulator port among instances 3..9")
+            instances = list(range(3, 10))
+            random.shuffle(instances)
+            for inst in instances:
+                server = PlantServer(self.plant, ServerConfig(instance=inst, host="127.0.0.1", speed_factor=0, **cfg),
+                                     log=self.logs.append)
+                try:
+                    server.bind()
+                except PortBusy:
+                    continue
+                break
+            else:
+                pytest.skip("no free simulator port among instances 3..9")
         self.server = server
         self.port = server.cfg.port
         assert self.plant.step_us == STEP_US
@@ -90,12 +160,12 @@ class ServerThread:
         assert not self.thread.is_alive(), "the plant server did not stop"
 
 
-@pytest.fixture
-def make_server():
+@pytest.fixture(params=["tcp", "serial"])
+def make_server(request):
     made: list[ServerThread] = []
 
     def make(**kw) -> ServerThread:
-        s = ServerThread(**kw)
+        s = ServerThread(transport=request.param, **kw)
         made.append(s)
         return s
 
@@ -104,18 +174,30 @@ def make_server():
         s.close()
 
 
+def connect(srv: "ServerThread", sysid: int = 1) -> "Px4Client":
+    """A PX4-like client on the server's transport (TCP, or the serial line: plugged in again if
+    a previous client unplugged it)."""
+    if srv.line is None:
+        return Px4Client(srv.port, sysid)
+    if not srv.line.link.is_symlink():
+        srv.line.replug()
+    return Px4Client(None, sysid, conn=PtyConn(srv.line))
+
+
 # -- the PX4-like client -------------------------------------------------------------------------
 
 
 class Px4Client:
     """What PX4's SimulatorMavlink does on the wire, plus a log of everything received."""
 
-    def __init__(self, port: int, sysid: int = 1):
-        s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        s.settimeout(5.0)
-        s.connect(("127.0.0.1", port))
-        self.sock = s
+    def __init__(self, port: int | None, sysid: int = 1, conn=None):
+        if conn is None:
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            s.settimeout(5.0)
+            s.connect(("127.0.0.1", port))
+            conn = s
+        self.sock = conn
         self.tx = Codec(sysid, 1)
         self.rx = Codec(255, 0)
         self.received: list = []  # every message, in arrival order
@@ -248,7 +330,7 @@ def isa_hpa(alt_m: float) -> float:
 def hover_stream(make_server):
     """2.2 s of sim time at the hover keyframe: freewheel, then lockstep with the plant's trim."""
     srv = make_server()
-    c = Px4Client(srv.port)
+    c = connect(srv)
     try:
         c.hello()
         freewheel = [c.next_step() for _ in range(20)]
@@ -403,7 +485,7 @@ def test_hil_state_quaternion_acceleration_is_ned_kinematic_as_px4_reads_it(hove
 
 def test_ground_truth_is_sent_only_after_it_is_requested(make_server):
     srv = make_server()
-    c = Px4Client(srv.port)
+    c = connect(srv)
     try:
         c.hello(request_hil_state=False)
         c.start_lockstep(srv.trim)
@@ -435,7 +517,7 @@ def test_hil_state_quaternion_rate_honours_the_requested_interval(hover_stream):
 
 def test_freewheel_until_the_first_reply_then_lockstep_with_timeout(make_server):
     srv = make_server(lockstep_timeout_s=0.05)
-    c = Px4Client(srv.port)
+    c = connect(srv)
     st = srv.server.stats
     try:
         c.hello()
@@ -491,7 +573,7 @@ def _z(steps) -> float:
 def test_full_thrust_climbs(make_server):
     # wait_first_actuator: no freewheel samples to race the first reply on a loaded machine
     srv = make_server(wait_first_actuator=True)
-    c = Px4Client(srv.port)
+    c = connect(srv)
     try:
         c.hello()
         c.start_lockstep(srv.trim)
@@ -509,7 +591,7 @@ def test_full_thrust_climbs(make_server):
 
 def test_disarmed_controls_give_no_thrust(make_server):
     srv = make_server()
-    c = Px4Client(srv.port)
+    c = connect(srv)
     try:
         c.hello()
         c.start_lockstep(srv.trim)
@@ -535,7 +617,7 @@ MOTOR_CASES = {
 def test_motor_order_and_directions(make_server, case):
     signs, axis, sign = MOTOR_CASES[case]
     srv = make_server(preset="realistic")
-    c = Px4Client(srv.port)
+    c = connect(srv)
     try:
         c.hello()
         c.start_lockstep(srv.trim)
@@ -565,7 +647,7 @@ def test_motor_order_and_directions(make_server, case):
 def test_joint_torque_channels_move_the_joints(make_server, joint):
     srv = make_server()
     lim = srv.plant.servo_torque_max_nm
-    c = Px4Client(srv.port)
+    c = connect(srv)
     try:
         c.hello()
         c.start_lockstep(srv.trim)
@@ -602,7 +684,7 @@ def _garbage(n: int, seed: int = 1) -> bytes:
 def test_garbage_truncated_and_bad_crc_frames_are_counted_and_skipped(make_server):
     srv = make_server()
     link, st = srv.server.link, srv.server.stats
-    c = Px4Client(srv.port)
+    c = connect(srv)
     full = [1.0] * 4 + [0.0] * 12
     try:
         c.hello()
@@ -637,7 +719,7 @@ def test_disconnect_keeps_the_vehicle_state_and_accepts_a_new_client(make_server
     srv = make_server()
     st = srv.server.stats
     full = [1.0] * 4 + srv.trim[4:]
-    c1 = Px4Client(srv.port)
+    c1 = connect(srv)
     try:
         c1.hello()
         c1.start_lockstep(srv.trim)
@@ -648,7 +730,7 @@ def test_disconnect_keeps_the_vehicle_state_and_accepts_a_new_client(make_server
     finally:
         c1.close()
     assert srv.wait(lambda: st.disconnects == 1)
-    c2 = Px4Client(srv.port, sysid=2)
+    c2 = connect(srv, sysid=2)
     try:
         c2.hello()
         first = c2.next_step()
