@@ -28,9 +28,9 @@ def port_free(kind: int, port: int) -> bool:
 
 
 def instance_ports(i: int) -> list[tuple[int, int]]:
-    """The plant's TCP port and the autopilot's and MAVSDK's UDP ports of instance i."""
+    """The plant's TCP port and the autopilot's, the companion's and MAVSDK's UDP ports of instance i."""
     return [(socket.SOCK_STREAM, 4560 + i), (socket.SOCK_DGRAM, 14580 + i), (socket.SOCK_DGRAM, 18570 + i),
-            (socket.SOCK_DGRAM, 14540 + i)]
+            (socket.SOCK_DGRAM, 14540 + i), (socket.SOCK_DGRAM, 14280 + i), (socket.SOCK_DGRAM, 14030 + i)]
 
 
 def instance_free(i: int) -> bool:
