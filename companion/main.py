@@ -100,6 +100,8 @@ def main_command(
     fc_jitter_ms: Annotated[float | None, typer.Option(help="Added uniform jitter on the FC link (ms).")] = None,
     fc_loss: Annotated[float | None, typer.Option(help="Datagram loss on the FC link (0..1).")] = None,
     scenario: Annotated[Path | None, typer.Option(help="Take the FC link impairment from this scenario's [fc_link].")] = None,
+    mocap: Annotated[str | None, typer.Option(help="Motion capture on the companion: a MAVLink source (udp:...) of "
+                                                   "ATT_POS_MOCAP or ODOMETRY, forwarded to EKF2.")] = None,
 ) -> None:
     """The companion computer's manipulation stack."""
     if not (0 <= instance <= 9):
@@ -134,7 +136,7 @@ def main_command(
         fail(str(e))
     uris = {}
     for name, text in (("fc", fc or f"udp:0.0.0.0:{14030 + instance}"),
-                       ("api", api or f"udpout:127.0.0.1:{14540 + instance}"), ("gcs", gcs)):
+                       ("api", api or f"udpout:127.0.0.1:{14540 + instance}"), ("gcs", gcs), ("mocap", mocap or "none")):
         if text == "none":
             if name == "fc":
                 fail("--fc cannot be none: the companion needs its flight controller")
@@ -168,6 +170,11 @@ def run(params, system_id: int, uris: dict, device: str, baud: int, ids, clock: 
     log(f"servos {ids[0]}, {ids[1]} ({arm.models[ids[0]].name}) on {device} at {baud} baud, current mode, "
         f"limit {params['AM_TAU_MAX_NM']:g} N m")
     ground = tuple(n for n in ("api", "gcs") if n in eps)
+    mocap_codec = None
+    if "mocap" in eps:
+        from mavlink_dialect import Codec
+
+        mocap_codec = Codec(system_id, 191)
     c = Companion(params, system_id, ground=ground)
     log(f"MAV_SYS_ID {system_id} component 191; flight controller on {uris['fc']}; ground links "
         + ", ".join(f"{n} {uris[n]}" for n in ground) + f"; clock {clock}")
@@ -247,6 +254,10 @@ def run(params, system_id: int, uris: dict, device: str, baud: int, ids, clock: 
                     continue
                 if name == "fc":
                     from_fc.push(data, now_us)
+                elif name == "mocap":
+                    for m in mocap_codec.parse(data, final=True):
+                        if m.get_type() in ("ATT_POS_MOCAP", "ODOMETRY"):  # both: x, y, z NED and q (w, x, y, z)
+                            c.on_mocap(now_us, (m.x, m.y, m.z), tuple(m.q))
                 else:
                     c.receive(name, data, now_us)
             for data in from_fc.pop_due(now_us):

@@ -49,6 +49,7 @@ from autopilot.params import ParamStore
 from autopilot.topics import Bus, EeTarget, JointState, PositionTarget
 from companion.fc_client import PX4_AUTO_MISSION, PX4_MAIN_AUTO, FlightController
 from companion.mission_proxy import MissionProxy
+from companion.mocap import MocapForwarder
 from companion.offboard import Offboard, Setpoint
 from companion.router import LOCAL, Router
 
@@ -157,6 +158,13 @@ class Companion:
         self._finish_cmds: list = []
         self.joint_cycles = 0
         self.now_us = 0
+        self.mocap = MocapForwarder()
+
+    def on_mocap(self, time_us: int, pos_ned_m, q_wxyz) -> None:
+        """A motion-capture pose on the companion (its clock): to EKF2 as external vision."""
+        m = self.mocap.on_pose(time_us, pos_ned_m, q_wxyz)
+        if m is not None:
+            self._out["fc"].append(self.local.pack(m))
 
     # -- parameters ---------------------------------------------------------------------------
     def _param_changed(self, name: str, value: float) -> None:
