@@ -8,9 +8,9 @@
     ob.release()                         stop streaming (the caller hands the mode back first)
 
 The rules, as PX4 documents them (docs.px4.io "Offboard Mode", commander's offboard checks):
-- PX4 accepts OFFBOARD only while setpoints arrive (its offboard signal, COM_OF_LOSS_T): the
-  stream starts first and the switch is asked for after PRIME_US of it (MAVSDK's offboard
-  start and MAVROS's examples do the same);
+- PX4 accepts OFFBOARD only once setpoints have been arriving for more than a second (v1.14+:
+  the offboard signal counts as valid after 1 s of it; it is lost after COM_OF_LOSS_T without):
+  the stream starts first and the switch is asked for after PRIME_US = 1.1 s of it;
 - the stream never drops below 2 Hz while offboard is wanted (here it runs at `rate_hz`, 50 Hz);
 - the switch is MAV_CMD_DO_SET_MODE with base mode CUSTOM_MODE_ENABLED and PX4's custom main mode
   6 (OFFBOARD), retried as MAVSDK retries commands; a refusal is retried after RETRY_US, at most
@@ -36,7 +36,7 @@ from mavlink_dialect import mavlink
 from companion.fc_client import FC_COMPID, PX4_MAIN_OFFBOARD, FlightController
 
 M = mavlink
-PRIME_US = 500_000
+PRIME_US = 1_100_000
 RETRY_US = 1_000_000
 SWITCH_ATTEMPTS = 3
 STATE_STALE_US = 300_000
@@ -70,6 +70,7 @@ class Offboard:
         self._attempts = 0
         self._cmd = None
         self._retry_at: int | None = None
+        self._accepted_us: int | None = None
         self._was_offboard = False
 
     @property
@@ -122,7 +123,13 @@ class Offboard:
                 self.phase = "active"
             elif self._cmd is not None and self._cmd.done:
                 if self._cmd.ok:
-                    pass  # accepted: the next HEARTBEAT shows OFFBOARD
+                    # Accepted: the next HEARTBEAT shows OFFBOARD; one that does not means the
+                    # mode was changed again at once (a pilot, a failsafe): lost, as in `active`.
+                    if self._accepted_us is None:
+                        self._accepted_us = now_us
+                    elif hb is not None and hb.time_us > self._accepted_us:
+                        self._lose("FC left OFFBOARD")
+                        return []
                 elif self._attempts >= SWITCH_ATTEMPTS:
                     self._lose("OFFBOARD refused")
                     return []
@@ -142,6 +149,7 @@ class Offboard:
         return out
 
     def _ask(self, now_us: int) -> None:
+        self._accepted_us = None
         self._attempts += 1
         self._retry_at = None
         self._cmd = self.fc.set_mode(PX4_MAIN_OFFBOARD, 0, now_us)
