@@ -3,7 +3,7 @@
     amv-companion --servo-bus DEVICE[:BAUD] [--fc URI] [--api URI] [--gcs URI] [--instance I]
                   [--gains paper|tuned] [--set NAME=VALUE ...] [--params-file FILE]
                   [--clock wall|bus] [--bus-timeout-ms MS] [--fc-tlog FILE]
-                  [--fc-latency-ms MS] [--fc-jitter-ms MS] [--fc-loss P] [--scenario FILE]
+                  [--fc-latency-ms MS] [--fc-jitter-ms MS] [--fc-loss P] [--scenario FILE] [--mocap URI]
 
 Links (URIs as amv-autopilot's: udp:HOST:PORT binds and answers whoever sends, udpout:HOST:PORT
 sends there, serial:DEVICE:BAUD): `--fc` the flight controller (default udp:0.0.0.0:14030+I, the
@@ -15,7 +15,8 @@ serves (default udpout:127.0.0.1:14540+I for MAVSDK, udpout:127.0.0.1:14550 for 
 Clock: `wall` (a vehicle) runs the joint loop at SCH_JNT_HZ on the monotonic clock; `bus` (lockstep
 SITL) takes the time from the servos' Realtime Tick and runs one joint cycle per answer, so the
 simulator's pace is the loop's. `--fc-latency-ms/--fc-jitter-ms/--fc-loss` (or a scenario's
-[fc_link] table) impair the flight-controller link, in the companion's clock.
+[fc_link] table) impair the flight-controller link, in the companion's clock; a scenario's
+[[targets]] are flown as end-effector gotos from the first moment the vehicle is seen flying.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from autopilot.params import PRESETS, ParamError, ParamStore
 from clitools import fail, parse_param_sets, run_app
 from companion.impair import Impairment
 from companion.onboard import Companion
-from companion.scenario import FcLink, ScenarioError, load_fc_link
+from companion.scenario import FcLink, ScenarioError, load_fc_link, load_targets
 from companion.servo import DynamixelArm, ServoError
 
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
@@ -99,7 +100,7 @@ def main_command(
     fc_latency_ms: Annotated[float | None, typer.Option(help="Added one-way latency on the FC link (ms).")] = None,
     fc_jitter_ms: Annotated[float | None, typer.Option(help="Added uniform jitter on the FC link (ms).")] = None,
     fc_loss: Annotated[float | None, typer.Option(help="Datagram loss on the FC link (0..1).")] = None,
-    scenario: Annotated[Path | None, typer.Option(help="Take the FC link impairment from this scenario's [fc_link].")] = None,
+    scenario: Annotated[Path | None, typer.Option(help="A scenario's [fc_link] impairment and [[targets]].")] = None,
     mocap: Annotated[str | None, typer.Option(help="Motion capture on the companion: a MAVLink source (udp:...) of "
                                                    "ATT_POS_MOCAP or ODOMETRY, forwarded to EKF2.")] = None,
 ) -> None:
@@ -119,9 +120,11 @@ def main_command(
     if not (math.isfinite(bus_timeout_ms) and 0 <= bus_timeout_ms <= 60_000):
         fail(f"--bus-timeout-ms must be within 0..60000, got {bus_timeout_ms}")
     link = FcLink()
+    targets = ()
     if scenario is not None:
         try:
             link = load_fc_link(scenario)
+            targets = load_targets(scenario)
         except ScenarioError as e:
             fail(str(e))
     try:
@@ -148,11 +151,11 @@ def main_command(
         if uris[name].scheme in ("tcp", "tcpin"):
             fail(f"--{name}: use udp:, udpout: or serial: (a MAVLink router link)")
     device, baud = parse_bus(servo_bus)
-    sys.exit(run(params, instance + 1, uris, device, baud, ids, clock, bus_timeout_ms, fc_tlog, link))
+    sys.exit(run(params, instance + 1, uris, device, baud, ids, clock, bus_timeout_ms, fc_tlog, link, targets))
 
 
 def run(params, system_id: int, uris: dict, device: str, baud: int, ids, clock: str, bus_timeout_ms: float,
-        fc_tlog: Path | None, link: FcLink) -> int:
+        fc_tlog: Path | None, link: FcLink, targets=()) -> int:
     stop = {"flag": False}
     signal.signal(signal.SIGTERM, lambda *a: stop.update(flag=True))
     signal.signal(signal.SIGINT, lambda *a: stop.update(flag=True))
@@ -176,6 +179,7 @@ def run(params, system_id: int, uris: dict, device: str, baud: int, ids, clock: 
 
         mocap_codec = Codec(system_id, 191)
     c = Companion(params, system_id, ground=ground)
+    c.timeline = list(targets)
     log(f"MAV_SYS_ID {system_id} component 191; flight controller on {uris['fc']}; ground links "
         + ", ".join(f"{n} {uris[n]}" for n in ground) + f"; clock {clock}")
     if link.active:

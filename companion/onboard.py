@@ -159,6 +159,8 @@ class Companion:
         self.joint_cycles = 0
         self.now_us = 0
         self.mocap = MocapForwarder()
+        self.timeline: list = []  # scenario targets (time_s, EeTarget), flown from the first flying state
+        self._timeline_t0: int | None = None
 
     def on_mocap(self, time_us: int, pos_ned_m, q_wxyz) -> None:
         """A motion-capture pose on the companion (its clock): to EKF2 as external vision."""
@@ -359,6 +361,15 @@ class Companion:
         if self.task == "stream" and now_us - self._stream_us > EE_STREAM_TIMEOUT_US:
             self._end_task()  # the ground's stream stopped: so do the setpoints (PX4's offboard-loss failsafe)
         self._mission(now_us)
+        if self.timeline and self._flying() is None:
+            if self._timeline_t0 is None:
+                self._timeline_t0 = now_us
+            while self.timeline and now_us - self._timeline_t0 >= self.timeline[0].time_s * 1e6:
+                # A scenario is a simulation start: its targets are flown as given, without the
+                # ground station's target checks (as the autopilot's scenario timeline is).
+                target = self.timeline.pop(0).target
+                if self.task in (None, "goto"):
+                    self._start_task("goto", target, now_us)
 
     def _mission(self, now_us: int) -> None:
         fc, hb = self.fc, self.fc.heartbeat

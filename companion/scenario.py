@@ -6,7 +6,10 @@
     loss = 0.05         # datagram loss probability, each way
     seed = 0
 
-The other tables belong to the plant and the autopilot (`sitl/scenario.py`, `autopilot/scenario.py`).
+The other tables belong to the plant and the autopilot (`sitl/scenario.py`, `autopilot/scenario.py`);
+in the companion deployment the end-effector timeline ([[targets]], read with the autopilot's
+loader) is the companion's to fly: each target is an end-effector goto at its time after the
+vehicle is first seen flying.
 """
 
 from __future__ import annotations
@@ -63,12 +66,26 @@ def fc_link(doc: dict, where: str = "scenario") -> FcLink:
     return link
 
 
-def load_fc_link(path: Path) -> FcLink:
+def _read(path: Path) -> dict:
     try:
         with open(path, "rb") as f:
-            doc = tomllib.load(f)
+            return tomllib.load(f)
     except FileNotFoundError:
         raise ScenarioError(f"scenario file {str(path)!r} not found") from None
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"scenario file {str(path)!r} is not valid TOML: {e}") from None
-    return fc_link(doc, str(path))
+
+
+def load_fc_link(path: Path) -> FcLink:
+    return fc_link(_read(path), str(path))
+
+
+def load_targets(path: Path) -> tuple:
+    """The scenario's end-effector timeline (autopilot.scenario.TimedTarget), validated as the autopilot does."""
+    from autopilot.scenario import ScenarioError as AutopilotScenarioError
+    from autopilot.scenario import autopilot_scenario
+
+    try:
+        return autopilot_scenario(_read(path), str(path)).targets
+    except AutopilotScenarioError as e:
+        raise ScenarioError(str(e)) from None
