@@ -139,6 +139,7 @@ TABLE_SIZE = 147
 ITEMS = {it.name: it for it in XM430_W350}
 _BY_ADDRESS = {it.address: it for it in XM430_W350}
 GOAL_ITEMS = ("Goal Current", "Goal Position", "Goal PWM", "Goal Velocity")
+MAX_MISSES = 5  # lockstep timeouts in a row after which the bus master counts as gone
 
 
 def crc(data: bytes) -> int:
@@ -295,6 +296,7 @@ class ServoBus:
         self.sample_seq = 0
         self.written_seq = -1
         self.engaged = False  # lockstep waits once the master has written a goal
+        self._misses_in_row = 0
         self._wire_us = 0.0
         self._late = False
         self._tau = (0.0, 0.0)
@@ -316,10 +318,14 @@ class ServoBus:
         return self.lockstep and self.engaged and self.written_seq < self.sample_seq
 
     def missed(self) -> None:
-        """The plant stopped waiting for this sample's goal: step on, and wait no more until the
-        master writes again (a stopped companion must not slow the simulation down)."""
+        """The plant stopped waiting for this sample's goal and steps on with the last one. A master
+        that is only late (a loaded machine) is waited for again at the next step, as the simulator
+        API waits for every reply; after MAX_MISSES in a row it counts as gone and the plant waits
+        no more until it writes again (a stopped companion must not slow the simulation down)."""
         self.stats.misses += 1
-        self.engaged = False
+        self._misses_in_row += 1
+        if self._misses_in_row >= MAX_MISSES:
+            self.engaged = False
 
     def torques_nm(self) -> tuple[float, float]:
         """Joint torques over the next step. Position mode closes its loop inside the servo at every
@@ -486,3 +492,4 @@ class ServoBus:
             self.stats.goal_writes += 1
             self.written_seq = self.sample_seq
             self.engaged = True
+            self._misses_in_row = 0

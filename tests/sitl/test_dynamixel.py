@@ -173,8 +173,12 @@ def test_lockstep_holds_a_second_read_until_the_next_sample(rig):
     bus.publish(1_004_000, (0.0, 0.0), (0.0, 0.0))
     port._rx += bus.take_output()
     assert read.rxPacket() == COMM_SUCCESS and read.getData(1, 120, 2) == 1004
+    bus.publish(1_006_000, (0.0, 0.0), (0.0, 0.0))
     bus.missed()
-    assert not bus.waiting_for_command(), "a missed step stops the waiting until the next goal"
+    assert bus.waiting_for_command(), "a late master is waited for again at the next step"
+    for _ in range(dx.MAX_MISSES - 1):
+        bus.missed()
+    assert not bus.waiting_for_command(), "a master gone for MAX_MISSES steps is not waited for"
 
 
 def test_a_cycle_longer_than_the_step_at_the_bus_baud_rate_is_an_overrun(rig):
