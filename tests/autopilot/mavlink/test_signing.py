@@ -343,7 +343,7 @@ def test_the_unsigned_link_is_refused_on_a_non_local_address_unless_forced(capsy
     assert "--bind api=127.0.0.1" in err and "--force-unsigned-link" in err
     # Bound to loopback it is allowed, as it is forced; a link that does not exist is an error
     binds = parse_binds(["api=127.0.0.1"])
-    assert binds == {"api": "127.0.0.1", "gcs": "0.0.0.0"}
+    assert binds == {"api": "127.0.0.1", "gcs": "0.0.0.0", "onboard": "0.0.0.0"}
     check_unsigned_link("api", binds, force=False)
     check_unsigned_link("gcs", parse_binds([]), force=True)
     for argv, text in ((["--unsigned-link", "telem2"], "--unsigned-link 'telem2': unknown ground link"),
