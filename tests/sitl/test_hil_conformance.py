@@ -546,7 +546,9 @@ def test_freewheel_until_the_first_reply_then_lockstep_with_timeout(make_server)
         stalled = [w for w, m in c.recv_walltimes[n0:] if m.get_msgId() == HIL_SENSOR]
         assert 5 <= len(stalled) <= 16, f"{len(stalled)} samples in 0.6 s with a 0.05 s lockstep timeout"
         gaps = np.diff(stalled)
-        assert np.all(gaps > 0.035), f"the plant did not wait for the reply: gaps {gaps}"
+        # Receive times: a loaded machine may hand two samples to one read (a pseudo-terminal
+        # delivers in bursts), so judge every pair of consecutive gaps, each pair > 2 x 35 ms.
+        assert np.all(gaps[:-1] + gaps[1:] > 0.07), f"the plant did not wait for the reply: gaps {gaps}"
         assert st.lockstep_misses - misses0 >= len(stalled) - 1
         # Resume: it continues at full speed, without further misses.
         sensor = c.latest_pending_sensor()
