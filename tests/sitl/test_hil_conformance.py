@@ -740,7 +740,9 @@ def test_disconnect_keeps_the_vehicle_state_and_accepts_a_new_client(make_server
         assert first[-1].time_usec - last_t <= 2 * STEP_US, "the plant stepped while no client was connected"
         c2.start_lockstep(srv.trim)
         more = c2.lockstep(10, srv.trim)
-        assert _z(more) == pytest.approx(last_z, abs=0.1), "the vehicle state was reset"
+        # Until the new client's first reply the plant freewheels on the held (full-thrust) commands,
+        # longer on a loaded machine: a few centimetres, while a reset would be back at -2.0 m.
+        assert _z(more) == pytest.approx(last_z, abs=0.2), "the vehicle state was reset"
         assert _z(more) < -2.1
         assert st.connections == 2
         assert any("disconnected" in line for line in srv.logs)
