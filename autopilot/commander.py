@@ -118,8 +118,9 @@ class Commander:
     def prearm_problems(self) -> list[str]:
         """Why arming would be refused now (empty: SYS_STATUS reports PREARM_CHECK healthy)."""
         out = []
-        if not self.core.state_valid:
-            out.append("no valid position estimate")
+        problem = self.core.estimator_health().problem  # names the missing aid
+        if problem or not self.core.state_valid:
+            out.append(problem or "no valid position estimate")
         if self.origin is None:
             out.append("no global position origin yet")
         return out

@@ -5,6 +5,9 @@ Transport-free: the sim link (MAVLink HIL) and the in-process runner both feed i
     core.on_imu(...)/on_mag/on_baro/on_gps/on_mocap/on_joints/on_truth   sensor samples
     out = core.step(time_us)                                             once per primary IMU sample
 
+Every input is also noted in `core.sensors` (`estimation.health.SensorMonitors`: last value and
+time, timeout and stale checks), whatever the state source: that is what SYS_STATUS reports.
+
 `step` runs the loops that are due, in this order: estimator -> CLIK -> position -> attitude
 (+ mixer) -> joints, and returns the actuator outputs to hold until the next sample.
 """
@@ -13,13 +16,14 @@ from __future__ import annotations
 
 import math
 
-from autopilot.control.attitude import YawPid, roll_pitch_pd, wrap_pi
+from autopilot.control.attitude import YawPid, rate_setpoint, roll_pitch_pd, wrap_pi
 from autopilot.control.clik import Clik, ee_state
 from autopilot.control.joint import joint_pd
 from autopilot.control.mixer import Mixer
 from autopilot.control.position import PositionGains, PositionPid
 from autopilot.control.trajectory import distance, min_jerk, min_jerk_duration_s
 from autopilot.estimation.estimator import G_M_S2, Estimator, TruthSource
+from autopilot.estimation.health import EstimatorHealth, SensorMonitors
 from autopilot.kinematics import (
     ArmGeometry,
     arm_gravity_moment_b,
@@ -33,6 +37,7 @@ from autopilot.params import ParamStore
 from autopilot.scheduler import Loop, Scheduler, period_us
 from autopilot.topics import (
     ActuatorOutputs,
+    AttitudeEstimate,
     AttitudeSetpoint,
     Bus,
     EeTarget,
@@ -214,6 +219,17 @@ class AttitudeShell:
         bus.rotor_cmd = alloc.rotor_cmd
         bus.saturated = alloc.saturated
 
+    def rates_setpoint(self) -> tuple[float, float, float] | None:
+        """(p, q, r) rad/s the attitude laws drive towards now (`rate_setpoint`), yaw with its
+        integrator's share: what PX4 logs as vehicle_rates_setpoint. None before a setpoint."""
+        st, sp = self.bus.state, self.bus.attitude_sp
+        if st is None or sp is None:
+            return None
+        y = self.yaw
+        e_yaw = wrap_pi(sp.yaw_rad - st.yaw_rad) + y.ki * y.integral
+        return (rate_setpoint(sp.roll_rad - st.roll_rad, self.kd), rate_setpoint(sp.pitch_rad - st.pitch_rad, self.kd),
+                rate_setpoint(e_yaw, y.kd))
+
 
 class JointShell:
     """Eq. (19) for both joints, with the optional gravity feed-forward."""
@@ -253,6 +269,8 @@ class FlightCore:
         self.armed = False
         self.idle = False  # armed on the ground: rotors at MOT_IDLE, no flight control
         self.idle_cmd = self.params["MOT_IDLE"]
+        self.sensors = SensorMonitors()
+        self.time_us = 0  # the last step's sensor time
         self._build()
 
     def _build(self, keep_estimator: bool = False) -> None:
@@ -296,31 +314,49 @@ class FlightCore:
 
     # -- inputs ------------------------------------------------------------------------------
     def on_imu(self, time_us: int, accel_frd_m_s2, gyro_frd_rad_s) -> None:
+        self.sensors.imu.update(time_us, (accel_frd_m_s2, gyro_frd_rad_s))
         if self.state_source == "estimated":
             self.estimator.on_imu(accel_frd_m_s2, gyro_frd_rad_s)
 
     def on_mag(self, time_us: int, mag_frd_gauss) -> None:
+        self.sensors.mag.update(time_us, mag_frd_gauss)
         if self.state_source == "estimated":
             self.estimator.on_mag(mag_frd_gauss)
 
-    def on_baro(self, time_us: int, pressure_hpa: float) -> None:
+    def on_baro(self, time_us: int, pressure_hpa: float, temperature_degc: float = math.nan) -> None:
+        self.sensors.baro.update(time_us, (pressure_hpa, temperature_degc))
         if self.state_source == "estimated":
             self.estimator.on_baro(pressure_hpa)
 
     def on_gps(self, time_us: int, lat_deg: float, lon_deg: float, alt_msl_m: float, vel_ned_m_s) -> None:
+        self.sensors.gps.update(time_us, (lat_deg, lon_deg, alt_msl_m, vel_ned_m_s))
         if self.state_source == "estimated":
             self.estimator.on_gps(lat_deg, lon_deg, alt_msl_m, vel_ned_m_s)
 
     def on_mocap(self, time_us: int, pos_ned_m, q_wxyz) -> None:
+        self.sensors.mocap.update(time_us, (pos_ned_m, q_wxyz))
         if self.state_source == "estimated":
             self.estimator.on_mocap(pos_ned_m, q_wxyz)
 
     def on_joints(self, time_us: int, q_rad, qdot_rad_s) -> None:
+        self.sensors.joints.update(time_us, (q_rad, qdot_rad_s))
         self.bus.joints = JointState(time_us, (q_rad[0], q_rad[1]), (qdot_rad_s[0], qdot_rad_s[1]))
 
     def on_truth(self, time_us: int, pos_ned_m, vel_ned_m_s, acc_ned_m_s2, q_wxyz, omega_frd_rad_s) -> None:
         if self.state_source == "truth":
             self.estimator.on_truth(pos_ned_m, vel_ned_m_s, acc_ned_m_s2, q_wxyz, omega_frd_rad_s)
+
+    # -- what the estimator knows ------------------------------------------------------------
+    def attitude_estimate(self) -> AttitudeEstimate | None:
+        """The attitude estimate: from the full state when there is one, else the estimator's
+        attitude-only solution (IMU + magnetometer before any position aid)."""
+        st = self.bus.state
+        if st is not None:
+            return AttitudeEstimate(st.time_us, st.q_wxyz, st.yaw_rad, st.pitch_rad, st.roll_rad, st.omega_frd_rad_s)
+        return self.estimator.attitude()
+
+    def estimator_health(self, now_us: int | None = None) -> EstimatorHealth:
+        return self.estimator.health(self.time_us if now_us is None else now_us)
 
     # -- commands ----------------------------------------------------------------------------
     def set_ee_target(self, target: EeTarget) -> None:
@@ -389,6 +425,7 @@ class FlightCore:
             self.bus.state = st
 
     def step(self, time_us: int) -> ActuatorOutputs:
+        self.time_us = time_us
         self.scheduler.tick(time_us)
         bus = self.bus
         if not self.armed:

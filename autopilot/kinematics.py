@@ -80,6 +80,15 @@ def quat_to_euler_zyx(q_wxyz) -> tuple[float, float, float]:
     return yaw, pitch, roll
 
 
+def quat_from_euler_zyx(yaw: float, pitch: float, roll: float) -> tuple[float, float, float, float]:
+    """The body -> world quaternion (w, x, y, z) of ZYX Euler angles (inverse of quat_to_euler_zyx)."""
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
 def rot_arm(angle: float) -> np.ndarray:
     """Rotation of a link by a joint angle about the arm axis (-y FRD)."""
     c, s = math.cos(angle), math.sin(angle)

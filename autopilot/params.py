@@ -134,6 +134,17 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("EST_GPSV_NOISE", 0.1, "m/s", 0.001, 10, "GPS velocity noise", "estimator"),
     _f("EST_ACC_LP_HZ", 10.0, "Hz", 0.0, 100, "Low-pass on the published acceleration (0 = none)", "estimator"),
     _f("EST_BARO_NOISE", 0.3, "m", 0.01, 100, "Barometer altitude noise", "estimator"),
+    # Innovation gates (PX4's EKF2_*_GATE defaults), in standard deviations: a test ratio above 1
+    # is an innovation outside its gate. They scale the reported test ratios (ESTIMATOR_STATUS,
+    # the ULog's estimator_status); fusion does not reject on them yet.
+    _f("EST_EVP_GATE", 5.0, "SD", 1.0, 10, "Motion-capture position innovation gate", "estimator"),
+    _f("EST_EVA_GATE", 5.0, "SD", 1.0, 10, "Motion-capture attitude innovation gate", "estimator"),
+    _f("EST_GPS_P_GATE", 5.0, "SD", 1.0, 10, "GPS position innovation gate", "estimator"),
+    _f("EST_GPS_V_GATE", 5.0, "SD", 1.0, 10, "GPS velocity innovation gate", "estimator"),
+    _f("EST_BARO_GATE", 5.0, "SD", 1.0, 10, "Barometer height innovation gate", "estimator"),
+    _f("EST_HDG_GATE", 3.0, "SD", 1.0, 10, "Gravity / magnetometer attitude innovation gate", "estimator"),
+    # Failure injection (PX4's SYS_FAILURE_EN): MAV_CMD_INJECT_FAILURE is refused while it is 0.
+    _i("SYS_FAILURE_EN", 0, "", 0, 1, "Enable failure injection (MAV_CMD_INJECT_FAILURE)", "commander"),
 )
 
 DEFS_BY_NAME: dict[str, ParamDef] = {d.name: d for d in PARAM_DEFS}

@@ -24,6 +24,17 @@ class VehicleState(NamedTuple):
     omega_frd_rad_s: tuple[float, float, float]
 
 
+class AttitudeEstimate(NamedTuple):
+    """The attitude of body B alone: published once aligned, also without a position estimate."""
+
+    time_us: int
+    q_wxyz: tuple[float, float, float, float]  # body FRD -> NED
+    yaw_rad: float
+    pitch_rad: float
+    roll_rad: float
+    omega_frd_rad_s: tuple[float, float, float]
+
+
 class JointState(NamedTuple):
     time_us: int
     q_rad: tuple[float, float]

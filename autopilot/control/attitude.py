@@ -31,6 +31,12 @@ def roll_pitch_pd(err_roll_rad: float, err_pitch_rad: float, p_rad_s: float, q_r
     return kp * (err_roll_rad - kd * p_rad_s), kp * (err_pitch_rad - kd * q_rad_s)
 
 
+def rate_setpoint(err_rad: float, kd_s: float) -> float:
+    """The body rate a series PD drives towards: U = Kp (e - Kd w) = Kp Kd (e / Kd - w), a
+    proportional rate loop on w_sp = e / Kd (PX4's vehicle_rates_setpoint); 0 without a D gain."""
+    return err_rad / kd_s if kd_s > 0.0 else 0.0
+
+
 class YawPid:
     """Eq. (16) with its integrator state; `update` returns tau_z (N m, FRD) = -U_yaw."""
 

@@ -6,6 +6,14 @@ simulation-only (the sim link refuses it on a link that is not a simulator).
 
 IMU samples arriving between two estimator runs are averaged; slower measurements are applied
 at the next run after they arrive.
+
+Two stages, as EKF2 aligns before it aids: the attitude is aligned first (from the first motion
+capture pose, or else from gravity and the magnetometer) and is published on its own
+(`attitude()`) while there is no position aid, corrected by gravity and the magnetometer; the
+position is initialised when its aid arrives (the first motion-capture pose, or the first GPS fix
+with the barometer), and only then does `update` return a `VehicleState`. When motion capture
+arrives after a gravity/magnetometer alignment, the attitude is reset onto it (EKF2's yaw reset
+on external vision). `health(now_us)` is the honest status (`autopilot.estimation.health`).
 """
 
 from __future__ import annotations
@@ -13,9 +21,19 @@ from __future__ import annotations
 import math
 
 from autopilot.estimation.filters import AttitudeFilter, AxisKalman, rotate
-from autopilot.kinematics import quat_to_euler_zyx
+from autopilot.estimation.health import (
+    MISSING_AID,
+    MISSING_BARO,
+    MISSING_IMU,
+    MISSING_MAG,
+    NO_AID_TIMEOUT_US,
+    AidSource,
+    EstimatorHealth,
+    innovation_test_ratio,
+)
+from autopilot.kinematics import quat_from_euler_zyx, quat_to_euler_zyx
 from autopilot.params import ParamStore
-from autopilot.topics import VehicleState
+from autopilot.topics import AttitudeEstimate, VehicleState
 
 G_M_S2 = 9.80665
 EARTH_RADIUS_M = 6_371_000.0
@@ -37,7 +55,17 @@ class Estimator:
         self.r_gps_v = params["EST_GPSV_NOISE"] ** 2
         self.r_baro = params["EST_BARO_NOISE"] ** 2
         self.acc_lp_hz = params["EST_ACC_LP_HZ"]
-        self.initialized = False
+        self.gates = {"ev_pos": params["EST_EVP_GATE"], "ev_att": params["EST_EVA_GATE"],
+                      "gnss_pos": params["EST_GPS_P_GATE"], "gnss_vel": params["EST_GPS_V_GATE"],
+                      "baro_hgt": params["EST_BARO_GATE"], "grav_mag": params["EST_HDG_GATE"]}
+        self.initialized = False  # position initialised (a VehicleState is published)
+        self.att_initialized = False  # attitude aligned (an AttitudeEstimate is published)
+        self._sources: dict[str, tuple] = {}  # name -> (time_us, innovation, variance, fused)
+        self._time_us = 0
+        self._imu_us: int | None = None  # last update with IMU samples
+        self._aid_us: int | None = None  # last update that fused a position aid
+        self._seen = set()  # inputs ever received: "imu", "mocap", "gps", "baro", "mag"
+        self._attitude: AttitudeEstimate | None = None
         self._acc_sum = [0.0, 0.0, 0.0]
         self._gyro_sum = [0.0, 0.0, 0.0]
         self._n = 0
@@ -60,31 +88,32 @@ class Estimator:
 
     def on_mocap(self, pos_ned_m, q_wxyz) -> None:
         self._mocap = (pos_ned_m, q_wxyz)
+        self._seen.add("mocap")
 
     def on_gps(self, lat_deg, lon_deg, alt_msl_m, vel_ned_m_s) -> None:
         self._gps = (lat_deg, lon_deg, alt_msl_m, vel_ned_m_s)
+        self._seen.add("gps")
 
     def on_baro(self, pressure_hpa: float) -> None:
-        self._baro_alt_m = 44330.0 * (1.0 - (pressure_hpa / 1013.25) ** 0.190284)
+        self._baro_alt_m = baro_altitude_m(pressure_hpa)
+        self._seen.add("baro")
 
     def on_mag(self, mag_frd_gauss) -> None:
         self._mag = mag_frd_gauss
+        self._seen.add("mag")
 
     # -- update ------------------------------------------------------------------------------
-    def _initialize(self) -> bool:
-        if self.aid == 0:
-            if self._mocap is None:
-                return False
-            pos, q = self._mocap
-            self.att.q = tuple(q)
-            for ax, p in zip(self.axes, pos):
-                ax.reset(p)
-            return True
-        if self._gps is None or self._mag is None or self._baro_alt_m is None:
+    def _can_align(self) -> bool:
+        """Aligning needs a magnetometer sample and a specific force that is gravity: within 20 %
+        of g (the first samples of a plant settling on its legs can be near free fall, and a tilt
+        taken from them is arbitrary)."""
+        if self._mag is None or "imu" not in self._seen:
             return False
-        lat, lon, alt, vel = self._gps
-        self._home = (lat, lon, alt)
-        self._baro_offset_m = self._baro_alt_m
+        f = self._last_accel
+        return 0.8 * G_M_S2 <= math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) <= 1.2 * G_M_S2
+
+    def _align_from_gravity_mag(self) -> None:
+        """Tilt from the specific force, heading from the magnetometer (declination included)."""
         f = self._last_accel
         roll = math.atan2(-f[1], -f[2])
         pitch = math.atan2(f[0], math.sqrt(f[1] * f[1] + f[2] * f[2]))
@@ -93,17 +122,35 @@ class Estimator:
         mx = m[0] * cp + m[1] * sr * sp + m[2] * cr * sp
         my = m[1] * cr - m[2] * sr
         yaw = math.atan2(-my, mx) + math.atan2(MAG_NED_REF_GAUSS[1], MAG_NED_REF_GAUSS[0])
-        cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-        c2, s2 = math.cos(pitch / 2), math.sin(pitch / 2)
-        c1, s1 = math.cos(roll / 2), math.sin(roll / 2)
-        self.att.q = (c1 * c2 * cy + s1 * s2 * sy, s1 * c2 * cy - c1 * s2 * sy,
-                      c1 * s2 * cy + s1 * c2 * sy, c1 * c2 * sy - s1 * s2 * cy)
+        self.att.q = quat_from_euler_zyx(yaw, pitch, roll)
+
+    def _initialize(self) -> bool:
+        """Initialise the position from its aid (and the attitude with it, if not aligned yet)."""
+        if self.aid == 0:
+            if self._mocap is None:
+                return False
+            pos, q = self._mocap
+            if self.att_initialized:  # aligned on gravity + mag: reset onto the mocap pose
+                self.att.reset(tuple(q), self.r_mocap_att)
+            else:
+                self.att.q = tuple(q)
+            for ax, p in zip(self.axes, pos):
+                ax.reset(p)
+            return True
+        if self._gps is None or self._baro_alt_m is None or not (self.att_initialized or self._can_align()):
+            return False
+        lat, lon, alt, vel = self._gps
+        self._home = (lat, lon, alt)
+        self._baro_offset_m = self._baro_alt_m
+        if not self.att_initialized:
+            self._align_from_gravity_mag()
         for ax, v in zip(self.axes, vel):
             ax.reset(0.0, v, var_p=1.0, var_v=0.1)
         self._gps = None
         return True
 
     def update(self, time_us: int, dt_s: float) -> VehicleState | None:
+        self._time_us = time_us
         n = self._n
         if n:
             inv = 1.0 / n
@@ -112,19 +159,35 @@ class Estimator:
             self._last_gyro = (g[0] * inv, g[1] * inv, g[2] * inv)
             s[0] = s[1] = s[2] = g[0] = g[1] = g[2] = 0.0
             self._n = 0
+            self._imu_us = time_us
+            self._seen.add("imu")
         if not self.initialized:
             self.initialized = self._initialize()
-            if not self.initialized:
-                return None
+            if self.initialized:
+                self.att_initialized = True
+                self._aid_us = time_us  # the position was just set from its aid
+            elif not self.att_initialized:
+                if not self._can_align():
+                    return None
+                self._align_from_gravity_mag()
+                self.att_initialized = True
         att = self.att
         att.predict(self._last_gyro, dt_s)
-        if self.aid == 0:
+        if self.aid == 0 and self.initialized:
             if self._mocap is not None:
-                att.correct(att.error_from_reference(self._mocap[1]), self.r_mocap_att)
+                self._fuse_attitude("ev_att", att.error_from_reference(self._mocap[1]), self.r_mocap_att)
         else:
-            att.correct(att.error_from_gravity_mag(self._last_accel, self._mag, MAG_NED_REF_GAUSS), self.r_grav)
+            self._fuse_attitude("grav_mag", att.error_from_gravity_mag(self._last_accel, self._mag, MAG_NED_REF_GAUSS),
+                                self.r_grav)
             self._mag = None
         q = att.q
+        b = att.bias
+        gy = self._last_gyro
+        omega = (gy[0] - b[0], gy[1] - b[1], gy[2] - b[2])
+        yaw, pitch, roll = quat_to_euler_zyx(q)
+        self._attitude = AttitudeEstimate(time_us, q, yaw, pitch, roll, omega)
+        if not self.initialized:
+            return None
         fa = self._last_accel
         a_w = rotate(q, fa)
         acc = (a_w[0], a_w[1], a_w[2] + G_M_S2)
@@ -132,8 +195,7 @@ class Estimator:
             ax.predict(a, dt_s)
         if self.aid == 0:
             if self._mocap is not None:
-                for ax, p in zip(self.axes, self._mocap[0]):
-                    ax.correct_position(p, self.r_mocap)
+                self._fuse_position("ev_pos", self._mocap[0], self.r_mocap)
                 self._mocap = None
         else:
             if self._gps is not None:
@@ -141,13 +203,11 @@ class Estimator:
                 lat0, lon0, alt0 = self._home
                 n_m = math.radians(lat - lat0) * EARTH_RADIUS_M
                 e_m = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
-                for ax, p in zip(self.axes, (n_m, e_m, -(alt - alt0))):
-                    ax.correct_position(p, self.r_gps)
-                for ax, v in zip(self.axes, vel):
-                    ax.correct_velocity(v, self.r_gps_v)
+                self._fuse_position("gnss_pos", (n_m, e_m, -(alt - alt0)), self.r_gps)
+                self._fuse_velocity("gnss_vel", vel, self.r_gps_v)
                 self._gps = None
             if self._baro_alt_m is not None:
-                self.axes[2].correct_position(-(self._baro_alt_m - self._baro_offset_m), self.r_baro)
+                self._fuse_height("baro_hgt", -(self._baro_alt_m - self._baro_offset_m), self.r_baro)
                 self._baro_alt_m = None
         if self.acc_lp_hz > 0.0:
             k = 1.0 - math.exp(-2.0 * math.pi * self.acc_lp_hz * dt_s)
@@ -155,12 +215,83 @@ class Estimator:
             self._acc_f = (f[0] + k * (acc[0] - f[0]), f[1] + k * (acc[1] - f[1]), f[2] + k * (acc[2] - f[2]))
         else:
             self._acc_f = acc
-        yaw, pitch, roll = quat_to_euler_zyx(q)
-        b = att.bias
-        gy = self._last_gyro
         x, y, z = self.axes
-        return VehicleState(time_us, (x.p, y.p, z.p), (x.v, y.v, z.v), self._acc_f, q, yaw, pitch, roll,
-                            (gy[0] - b[0], gy[1] - b[1], gy[2] - b[2]))
+        return VehicleState(time_us, (x.p, y.p, z.p), (x.v, y.v, z.v), self._acc_f, q, yaw, pitch, roll, omega)
+
+    # -- fusion: innovation first, then the correction (a gate would decide in between) ----------
+    def _fuse_attitude(self, name: str, err, var) -> None:
+        att = self.att
+        self._sources[name] = (self._time_us, err, att.innovation_variance(var), True)
+        att.correct(err, var)
+
+    def _fuse_position(self, name: str, z, r_var: float) -> None:
+        innov = [ax.position_innovation(zi, r_var) for ax, zi in zip(self.axes, z)]
+        self._sources[name] = (self._time_us, tuple(i[0] for i in innov), tuple(i[1] for i in innov), True)
+        for ax, (y, s) in zip(self.axes, innov):
+            ax.apply_position(y, s)
+        self._aid_us = self._time_us
+
+    def _fuse_velocity(self, name: str, z, r_var: float) -> None:
+        innov = [ax.velocity_innovation(zi, r_var) for ax, zi in zip(self.axes, z)]
+        self._sources[name] = (self._time_us, tuple(i[0] for i in innov), tuple(i[1] for i in innov), True)
+        for ax, (y, s) in zip(self.axes, innov):
+            ax.apply_velocity(y, s)
+
+    def _fuse_height(self, name: str, z: float, r_var: float) -> None:
+        ax = self.axes[2]
+        y, s = ax.position_innovation(z, r_var)
+        self._sources[name] = (self._time_us, (y,), (s,), True)
+        ax.apply_position(y, s)
+
+    # -- what the estimator knows ------------------------------------------------------------
+    def attitude(self) -> AttitudeEstimate | None:
+        """The latest attitude, once aligned (also while there is no position estimate)."""
+        return self._attitude
+
+    def health(self, now_us: int) -> EstimatorHealth:
+        aided = self._aid_us is not None and now_us - self._aid_us <= NO_AID_TIMEOUT_US
+        imu_fresh = self._imu_us is not None and now_us - self._imu_us <= 100_000
+        pos_valid = self.initialized and aided
+        x, y, z = self.axes
+        if self.initialized:
+            eph = math.sqrt(x.P00 + y.P00)
+            epv = math.sqrt(z.P00)
+            evh = math.sqrt(x.P11 + y.P11)
+            pvar, vvar = (x.P00, y.P00, z.P00), (x.P11, y.P11, z.P11)
+        else:
+            eph = epv = evh = math.nan
+            pvar = vvar = (math.nan,) * 3
+        avar = self.att.angle_variance if self.att_initialized else (math.nan,) * 3
+        sources = tuple(AidSource(name, t, innov, var, self.gates[name], innovation_test_ratio(innov, var, self.gates[name]),
+                                  fused) for name, (t, innov, var, fused) in self._sources.items())
+        if pos_valid:
+            problem = None
+        elif "imu" not in self._seen:
+            problem = MISSING_IMU
+        elif not self.initialized:
+            if self.aid == 0 or "gps" not in self._seen:
+                problem = MISSING_AID[self.aid]
+            elif "baro" not in self._seen:
+                problem = MISSING_BARO
+            else:
+                problem = MISSING_MAG
+        else:
+            what = "motion capture (ODOMETRY)" if self.aid == 0 else "GPS (HIL_GPS)"
+            problem = f"position aid lost: no {what} fused for {(now_us - self._aid_us) * 1e-6:.1f} s"
+        baro_ok = self.aid == 1 and self.initialized and "baro_hgt" in self._sources \
+            and now_us - self._sources["baro_hgt"][0] <= NO_AID_TIMEOUT_US
+        return EstimatorHealth(
+            time_us=now_us, aid="mocap" if self.aid == 0 else "gps", tilt_aligned=self.att_initialized,
+            yaw_aligned=self.att_initialized, attitude_valid=self.att_initialized and imu_fresh,
+            velocity_valid=pos_valid, position_valid=pos_valid, height_valid=pos_valid or baro_ok,
+            dead_reckoning=self.initialized and not aided, pos_horiz_accuracy_m=eph, pos_vert_accuracy_m=epv,
+            vel_accuracy_m_s=evh, pos_var_ned_m2=pvar, vel_var_ned_m2_s2=vvar, att_var_rad2=avar, sources=sources,
+            problem=problem)
+
+
+def baro_altitude_m(pressure_hpa: float) -> float:
+    """Pressure altitude of the ISA troposphere (the formula PX4's barometer drivers use)."""
+    return 44330.0 * (1.0 - (pressure_hpa / 1013.25) ** 0.190284)
 
 
 class TruthSource:
@@ -168,6 +299,7 @@ class TruthSource:
 
     def __init__(self) -> None:
         self._truth = None
+        self._time_us = 0
 
     def on_truth(self, pos_ned_m, vel_ned_m_s, acc_ned_m_s2, q_wxyz, omega_frd_rad_s) -> None:
         self._truth = (pos_ned_m, vel_ned_m_s, acc_ned_m_s2, q_wxyz, omega_frd_rad_s)
@@ -176,5 +308,21 @@ class TruthSource:
         t = self._truth
         if t is None:
             return None
+        self._time_us = time_us
         yaw, pitch, roll = quat_to_euler_zyx(t[3])
         return VehicleState(time_us, tuple(t[0]), tuple(t[1]), tuple(t[2]), tuple(t[3]), yaw, pitch, roll, tuple(t[4]))
+
+    def attitude(self) -> AttitudeEstimate | None:
+        t = self._truth
+        if t is None:
+            return None
+        yaw, pitch, roll = quat_to_euler_zyx(t[3])
+        return AttitudeEstimate(self._time_us, tuple(t[3]), yaw, pitch, roll, tuple(t[4]))
+
+    def health(self, now_us: int) -> EstimatorHealth:
+        """Ground truth is exact: valid as soon as it arrives, zero uncertainty, nothing fused."""
+        ok = self._truth is not None
+        zero = 0.0 if ok else math.nan
+        return EstimatorHealth(now_us, "truth", ok, ok, ok, ok, ok, ok, False, zero, zero, zero, (zero,) * 3,
+                               (zero,) * 3, (zero,) * 3, (),
+                               None if ok else "no ground truth (SIM_GROUND_TRUTH or HIL_STATE_QUATERNION) received")

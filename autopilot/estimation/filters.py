@@ -69,6 +69,12 @@ class AttitudeFilter:
         self.q_bias = bias_rw_rad_s2_rthz ** 2
         self._P = [[att_var0_rad2, 0.0, bias_var0] for _ in range(3)]  # [Pdd, Pdb, Pbb] per axis
 
+    def reset(self, q_wxyz, att_var_rad2: float) -> None:
+        """Jump onto an absolute attitude with variance `att_var_rad2`, keeping the learnt bias."""
+        self.q = quat_normalize(q_wxyz)
+        for P in self._P:
+            P[0], P[1] = att_var_rad2, 0.0
+
     def predict(self, gyro_frd, dt_s: float) -> None:
         """Integrate the bias-corrected gyro over dt and grow the error covariance."""
         b = self.bias
@@ -87,6 +93,18 @@ class AttitudeFilter:
             P[0] = pdd - 2.0 * dt_s * pdb + dt_s * dt_s * pbb + qg
             P[1] = pdb - dt_s * pbb
             P[2] = pbb + qb
+
+    def innovation_variance(self, var_rad2) -> tuple[float, float, float]:
+        """Per body axis, the variance of an observed error angle with noise `var_rad2`."""
+        var = var_rad2 if isinstance(var_rad2, tuple) else (var_rad2, var_rad2, var_rad2)
+        P = self._P
+        return (P[0][0] + var[0], P[1][0] + var[1], P[2][0] + var[2])
+
+    @property
+    def angle_variance(self) -> tuple[float, float, float]:
+        """Variance of the attitude error angle per body axis (rad^2)."""
+        P = self._P
+        return (P[0][0], P[1][0], P[2][0])
 
     def correct(self, err_frd, var_rad2) -> None:
         """Fuse an observed error angle per body axis (var_rad2: one variance or three)."""
@@ -159,10 +177,19 @@ class AxisKalman:
         self.P01 = P01 + dt * P11 + 0.5 * dt ** 3 * q
         self.P11 = P11 + dt * dt * q
 
+    def position_innovation(self, z: float, r_var: float) -> tuple[float, float]:
+        """(z - p, its variance P00 + R): what a position measurement would correct."""
+        return z - self.p, self.P00 + r_var
+
+    def velocity_innovation(self, z: float, r_var: float) -> tuple[float, float]:
+        return z - self.v, self.P11 + r_var
+
     def correct_position(self, z: float, r_var: float) -> None:
-        s = self.P00 + r_var
+        self.apply_position(*self.position_innovation(z, r_var))
+
+    def apply_position(self, y: float, s: float) -> None:
+        """Fuse a position innovation `y` with variance `s` (from `position_innovation`)."""
         k0, k1 = self.P00 / s, self.P01 / s
-        y = z - self.p
         self.p += k0 * y
         self.v += k1 * y
         P00, P01, P11 = self.P00, self.P01, self.P11
@@ -171,9 +198,10 @@ class AxisKalman:
         self.P11 = P11 - k1 * P01
 
     def correct_velocity(self, z: float, r_var: float) -> None:
-        s = self.P11 + r_var
+        self.apply_velocity(*self.velocity_innovation(z, r_var))
+
+    def apply_velocity(self, y: float, s: float) -> None:
         k0, k1 = self.P01 / s, self.P11 / s
-        y = z - self.v
         self.p += k0 * y
         self.v += k1 * y
         P00, P01, P11 = self.P00, self.P01, self.P11
