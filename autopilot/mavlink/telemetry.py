@@ -1,8 +1,15 @@
 """Telemetry messages as PX4 sends them, built from the flight core and the commander.
 
-One builder per message id; `DEFAULT_RATES_HZ` holds PX4's default stream rates for the
-"onboard" profile (the API link, UDP 14540, lowered from PX4's 100 Hz attitude to keep a Python
-process light) and the "normal" profile (the GCS link, UDP 14550), per the MAVSDK/QGC contract.
+One builder per message id (`Telemetry.builders`); which ones go out on a link, and how often, is
+`autopilot.mavlink.streams` (PX4's stream tables). A builder returns None when it has nothing to
+say (no estimate, no home yet), and the stream then sends nothing, as PX4's do.
+
+Status is reported from what the vehicle actually has (`sys_status`, `estimator_status`): a sensor
+is present once its samples have arrived, healthy while they keep coming and pass the checks of
+`autopilot.estimation.health`; motion capture is enabled only when it is the configured aid;
+ESTIMATOR_STATUS carries the estimator's own flags, accuracies (from its covariance) and test
+ratios (from its innovations). ATTITUDE is sent as soon as the attitude is aligned, also before
+there is any position estimate.
 """
 
 from __future__ import annotations
@@ -13,47 +20,29 @@ from typing import Callable
 
 from mavlink_dialect import mavlink
 
-from autopilot.kinematics import ee_pose, quat_to_euler_zyx, quat_to_rot
+from autopilot.estimation.estimator import baro_altitude_m
+from autopilot.estimation.filters import rotate_inv
+from autopilot.estimation.health import innovation_test_ratio
+from autopilot.kinematics import ee_pose, quat_from_euler_zyx, quat_to_euler_zyx, quat_to_rot
 
 M = mavlink
 
-# PX4 capability bits (mavlink_main.cpp send_autopilot_capabilities) minus FTP, which is not served.
+# PX4 capability bits (mavlink_main.cpp send_autopilot_capabilities).
 CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | M.MAV_PROTOCOL_CAPABILITY_FTP | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | 1024
                 | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # reported as PX4 v1.15.0 (official)
 
-# SYS_STATUS sensor bits the vehicle has
-SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
-           | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_GPS
-           | M.MAV_SYS_STATUS_SENSOR_VISION_POSITION | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-           | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-           | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-           | M.MAV_SYS_STATUS_SENSOR_BATTERY)
+S = M  # SYS_STATUS bits
+CONTROL_BITS = (S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+                | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL)
+IMU_BITS = S.MAV_SYS_STATUS_SENSOR_3D_GYRO | S.MAV_SYS_STATUS_SENSOR_3D_ACCEL
 PREARM_CHECK = M.MAV_SYS_STATUS_PREARM_CHECK
-
-DEFAULT_RATES_HZ: dict[str, dict[int, float]] = {
-    "onboard": {
-        M.MAVLINK_MSG_ID_SYS_STATUS: 5, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5,
-        M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 20, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 20,
-        M.MAVLINK_MSG_ID_ATTITUDE: 20, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 20,
-        M.MAVLINK_MSG_ID_GPS_RAW_INT: 5, M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5, M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
-        M.MAVLINK_MSG_ID_ALTITUDE: 10, M.MAVLINK_MSG_ID_VFR_HUD: 10, M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1,
-        M.MAVLINK_MSG_ID_SYSTEM_TIME: 1, M.MAVLINK_MSG_ID_MISSION_CURRENT: 1,
-        M.MAVLINK_MSG_ID_END_EFFECTOR_STATE: 10, M.MAVLINK_MSG_ID_ARM_JOINT_STATE: 10,
-    },
-    "normal": {
-        M.MAVLINK_MSG_ID_SYS_STATUS: 1, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1,
-        M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1,
-        M.MAVLINK_MSG_ID_ATTITUDE: 15, M.MAVLINK_MSG_ID_GPS_RAW_INT: 1, M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
-        M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_ALTITUDE: 1, M.MAVLINK_MSG_ID_VFR_HUD: 4,
-        M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 0.5, M.MAVLINK_MSG_ID_MISSION_CURRENT: 1,
-        M.MAVLINK_MSG_ID_END_EFFECTOR_STATE: 2, M.MAVLINK_MSG_ID_ARM_JOINT_STATE: 2,
-    },
-}
+# HIGHRES_IMU.fields_updated groups
+HIGHRES_ACCEL_GYRO, HIGHRES_MAG, HIGHRES_BARO = 0x3F, 0x1C0, 0x1A00
 
 _NAN3 = [math.nan] * 3
 
@@ -94,7 +83,25 @@ class Telemetry:
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
             M.MAVLINK_MSG_ID_END_EFFECTOR_STATE: self.end_effector_state,
             M.MAVLINK_MSG_ID_ARM_JOINT_STATE: self.arm_joint_state,
+            M.MAVLINK_MSG_ID_HIGHRES_IMU: self.highres_imu,
+            M.MAVLINK_MSG_ID_SCALED_PRESSURE: self.scaled_pressure,
+            M.MAVLINK_MSG_ID_ODOMETRY: self.odometry,
+            M.MAVLINK_MSG_ID_ATTITUDE_TARGET: self.attitude_target,
+            M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self.position_target_local_ned,
+            M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: self.position_target_global_int,
+            M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self.servo_output_raw,
+            M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self.gps_global_origin,
+            M.MAVLINK_MSG_ID_TIMESYNC: self.timesync,
+            M.MAVLINK_MSG_ID_PING: self.ping,
         }
+        self._highres_sent: tuple = (None, None, None)  # sample times of the last HIGHRES_IMU
+        self._ping_seq = 0
+
+    def sample(self, msg_id: int):
+        """The sample behind an unlimited stream (sent again only when it changes), or None."""
+        if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
+            return self.v.last_gps
+        return None
 
     def build(self, msg_id: int, now_us: int):
         b = self.builders.get(msg_id)
@@ -121,16 +128,50 @@ class Telemetry:
     # -- health ------------------------------------------------------------------------------
     def sys_status(self, now_us: int):
         v = self.v
-        healthy = SENSORS if v.core.state_valid else SENSORS & ~(M.MAV_SYS_STATUS_SENSOR_GPS
-                                                                  | M.MAV_SYS_STATUS_SENSOR_VISION_POSITION)
-        if not v.gps_ok:
-            healthy &= ~M.MAV_SYS_STATUS_SENSOR_GPS
+        core = v.core
+        sens = core.sensors
+        health = core.estimator_health(now_us)
+        present = enabled = CONTROL_BITS | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS \
+            | S.MAV_SYS_STATUS_SENSOR_BATTERY | PREARM_CHECK
+        healthy = CONTROL_BITS | S.MAV_SYS_STATUS_SENSOR_BATTERY
+        if health.attitude_valid:
+            healthy |= S.MAV_SYS_STATUS_AHRS
+        failures = getattr(v, "failures", None)
+        if failures is None or not any(failures.failed("motor", i) for i in (1, 2, 3, 4)):
+            healthy |= S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS  # a stopped motor reports like an ESC offline
+        for mon, bits in ((sens.imu, IMU_BITS), (sens.mag, S.MAV_SYS_STATUS_SENSOR_3D_MAG),
+                          (sens.baro, S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)):
+            if mon.present:
+                present |= bits
+                enabled |= bits
+                if mon.healthy(now_us):
+                    healthy |= bits
+        gps = S.MAV_SYS_STATUS_SENSOR_GPS
+        if v.last_gps is not None:  # a receiver is there (any fix); healthy with a fresh, good 3D fix
+            present |= gps
+            enabled |= gps
+            if v.gps_ok and sens.gps.healthy(now_us):
+                healthy |= gps
+        vision = S.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+        if sens.mocap.present:
+            present |= vision
+            if health.aid == "mocap":
+                enabled |= vision
+                if sens.mocap.healthy(now_us) and health.fusing("ev_pos", now_us):
+                    healthy |= vision
+        fence = S.MAV_SYS_STATUS_GEOFENCE
+        if v.params["GF_MAX_HOR_DIST"] > 0 or v.params["GF_MAX_VER_DIST"] > 0:
+            present |= fence
+            enabled |= fence
+            st = core.bus.state
+            if st is None or v.commander.geofence_violation(st.pos_ned_m) is None:
+                healthy |= fence  # inside the fence (unhealthy is a breach, as MAVProxy reads it)
         if not v.commander.prearm_problems():
             healthy |= PREARM_CHECK
         bat = v.battery(now_us)
         return M.MAVLink_sys_status_message(
-            onboard_control_sensors_present=SENSORS | PREARM_CHECK, onboard_control_sensors_enabled=SENSORS | PREARM_CHECK,
-            onboard_control_sensors_health=healthy, load=int(min(1000, v.load_permille)),
+            onboard_control_sensors_present=present, onboard_control_sensors_enabled=enabled,
+            onboard_control_sensors_health=healthy & enabled, load=int(min(1000, v.load_permille)),
             voltage_battery=int(bat[0] * 1000), current_battery=int(bat[1] * 100), battery_remaining=int(bat[2]),
             drop_rate_comm=0, errors_comm=0, errors_count1=0, errors_count2=0, errors_count3=0, errors_count4=0)
 
@@ -148,21 +189,43 @@ class Telemetry:
             charge_state=M.MAV_BATTERY_CHARGE_STATE_OK)
 
     def estimator_status(self, now_us: int):
-        ok = self.v.core.state_valid
-        flags = (M.ESTIMATOR_ATTITUDE | M.ESTIMATOR_VELOCITY_HORIZ | M.ESTIMATOR_VELOCITY_VERT
-                 | M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_VERT_ABS | M.ESTIMATOR_PRED_POS_HORIZ_REL) if ok else 0
-        if ok and self.v.commander.origin is not None:
-            flags |= M.ESTIMATOR_POS_HORIZ_ABS | M.ESTIMATOR_PRED_POS_HORIZ_ABS
-        return M.MAVLink_estimator_status_message(time_usec=now_us, flags=flags, vel_ratio=0.1, pos_horiz_ratio=0.1,
-                                                  pos_vert_ratio=0.1, mag_ratio=0.1, hagl_ratio=0, tas_ratio=0,
-                                                  pos_horiz_accuracy=0.01, pos_vert_accuracy=0.01)
+        """PX4's ESTIMATOR_STATUS: solution flags, accuracies and innovation test ratios."""
+        h = self.v.core.estimator_health(now_us)
+        origin = self.v.commander.origin is not None
+        flags = 0
+        if h.attitude_valid:
+            flags |= M.ESTIMATOR_ATTITUDE
+        if h.velocity_valid:
+            flags |= M.ESTIMATOR_VELOCITY_HORIZ | M.ESTIMATOR_VELOCITY_VERT
+        if h.position_valid:
+            flags |= M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_PRED_POS_HORIZ_REL
+            if origin:
+                flags |= M.ESTIMATOR_POS_HORIZ_ABS | M.ESTIMATOR_PRED_POS_HORIZ_ABS
+        if h.height_valid:
+            flags |= M.ESTIMATOR_POS_VERT_ABS
+        if h.attitude_valid and not h.position_valid:
+            flags |= M.ESTIMATOR_CONST_POS_MODE
+        horiz = vert = 0.0
+        for name in ("ev_pos", "gnss_pos"):
+            a = h.source(name)
+            if a is not None:
+                horiz = max(horiz, innovation_test_ratio(a.innovation[:2], a.innovation_variance[:2], a.gate_sd))
+                vert = max(vert, innovation_test_ratio(a.innovation[2:], a.innovation_variance[2:], a.gate_sd))
+                if name == "gnss_pos" and horiz > 1.0:
+                    flags |= M.ESTIMATOR_GPS_GLITCH
+        vert = max(vert, h.ratio("baro_hgt"))
+        nan0 = (lambda x: x if math.isfinite(x) else 0.0)
+        return M.MAVLink_estimator_status_message(
+            time_usec=now_us, flags=flags, vel_ratio=h.ratio("gnss_vel"), pos_horiz_ratio=horiz, pos_vert_ratio=vert,
+            mag_ratio=h.ratio("grav_mag", "ev_att"), hagl_ratio=0.0, tas_ratio=0.0,
+            pos_horiz_accuracy=nan0(h.pos_horiz_accuracy_m), pos_vert_accuracy=nan0(h.pos_vert_accuracy_m))
 
     def system_time(self, now_us: int):
         return M.MAVLink_system_time_message(time_unix_usec=self.v.unix_time_us(now_us), time_boot_ms=self._ms(now_us))
 
     # -- state -------------------------------------------------------------------------------
     def attitude(self, now_us: int):
-        st = self.v.core.bus.state
+        st = self.v.core.attitude_estimate()  # also before a position estimate exists
         if st is None:
             return None
         w = st.omega_frd_rad_s
@@ -170,7 +233,7 @@ class Telemetry:
                                           yaw=st.yaw_rad, rollspeed=w[0], pitchspeed=w[1], yawspeed=w[2])
 
     def attitude_quaternion(self, now_us: int):
-        st = self.v.core.bus.state
+        st = self.v.core.attitude_estimate()
         if st is None:
             return None
         w = st.omega_frd_rad_s
@@ -256,6 +319,123 @@ class Telemetry:
         return M.MAVLink_mission_current_message(seq=v.missions.current_seq, total=n if n else 65535,
                                                  mission_state=v.navigator.mission_state(),
                                                  mission_mode=1 if v.commander.nav == "MISSION" else 0)
+
+    # -- sensors and estimator outputs (the onboard link's) ---------------------------------
+    def highres_imu(self, now_us: int):
+        sens = self.v.core.sensors
+        imu, mag, baro = sens.imu, sens.mag, sens.baro
+        if not imu.present:
+            return None
+        (acc, gyr) = imu.value
+        m = mag.value if mag.present else (math.nan,) * 3
+        p, temp = baro.value if baro.present else (math.nan, math.nan)
+        last = self._highres_sent
+        fields = 0
+        for mon, bits, prev in ((imu, HIGHRES_ACCEL_GYRO, last[0]), (mag, HIGHRES_MAG, last[1]),
+                                (baro, HIGHRES_BARO, last[2])):
+            if mon.present and mon.time_us != prev:
+                fields |= bits
+        self._highres_sent = (imu.time_us, mag.time_us, baro.time_us)
+        return M.MAVLink_highres_imu_message(
+            time_usec=imu.time_us, xacc=acc[0], yacc=acc[1], zacc=acc[2], xgyro=gyr[0], ygyro=gyr[1], zgyro=gyr[2],
+            xmag=m[0], ymag=m[1], zmag=m[2], abs_pressure=p, diff_pressure=0.0,
+            pressure_alt=baro_altitude_m(p) if math.isfinite(p) else math.nan,
+            temperature=temp if math.isfinite(temp) else 0.0, fields_updated=fields, id=0)
+
+    def scaled_pressure(self, now_us: int):
+        baro = self.v.core.sensors.baro
+        if not baro.present:
+            return None
+        p, temp = baro.value
+        return M.MAVLink_scaled_pressure_message(
+            time_boot_ms=self._ms(now_us), press_abs=p, press_diff=0.0,
+            temperature=int(round(temp * 100)) if math.isfinite(temp) else 0, temperature_press_diff=0)
+
+    def odometry(self, now_us: int):
+        """The estimate as PX4 streams it: position NED, velocity in body FRD, covariance diagonals."""
+        core = self.v.core
+        st = core.bus.state
+        if st is None:
+            return None
+        h = core.estimator_health(now_us)
+        vb = rotate_inv(st.q_wxyz, st.vel_ned_m_s)
+        w = st.omega_frd_rad_s
+        pose = [math.nan] * 21
+        pose[0], pose[6], pose[11] = h.pos_var_ned_m2
+        pose[15], pose[18], pose[20] = h.att_var_rad2
+        vel = [math.nan] * 21
+        vel[0], vel[6], vel[11] = h.vel_var_ned_m2_s2
+        p = st.pos_ned_m
+        return M.MAVLink_odometry_message(
+            time_usec=st.time_us, frame_id=M.MAV_FRAME_LOCAL_NED, child_frame_id=M.MAV_FRAME_BODY_FRD,
+            x=p[0], y=p[1], z=p[2], q=list(st.q_wxyz), vx=vb[0], vy=vb[1], vz=vb[2], rollspeed=w[0],
+            pitchspeed=w[1], yawspeed=w[2], pose_covariance=pose, velocity_covariance=vel, reset_counter=0,
+            estimator_type=M.MAV_ESTIMATOR_TYPE_AUTOPILOT, quality=0)
+
+    def attitude_target(self, now_us: int):
+        core = self.v.core
+        sp = core.bus.attitude_sp
+        rates = core.attitude.rates_setpoint()
+        if sp is None or rates is None:
+            return None
+        return M.MAVLink_attitude_target_message(
+            time_boot_ms=self._ms(now_us), type_mask=0, q=list(quat_from_euler_zyx(sp.yaw_rad, sp.pitch_rad, sp.roll_rad)),
+            body_roll_rate=rates[0], body_pitch_rate=rates[1], body_yaw_rate=rates[2],
+            thrust=sp.thrust_n / (4.0 * self.v.params["CA_ROT_TMAX_N"]))
+
+    POSITION_TARGET_MASK = 0b0000_1001_1100_0000  # accelerations and yaw rate not set
+
+    def position_target_local_ned(self, now_us: int):
+        ref = self.v.core.bus.reference
+        if ref is None:
+            return None
+        p, vel = ref.pos_ned_m, ref.vel_ned_m_s
+        return M.MAVLink_position_target_local_ned_message(
+            time_boot_ms=self._ms(now_us), coordinate_frame=M.MAV_FRAME_LOCAL_NED, type_mask=self.POSITION_TARGET_MASK,
+            x=p[0], y=p[1], z=p[2], vx=vel[0], vy=vel[1], vz=vel[2], afx=math.nan, afy=math.nan, afz=math.nan,
+            yaw=ref.yaw_rad, yaw_rate=math.nan)
+
+    def position_target_global_int(self, now_us: int):
+        ref = self.v.core.bus.reference
+        origin = self.v.commander.origin
+        if ref is None or origin is None:
+            return None
+        lat, lon, alt = origin.to_global(*ref.pos_ned_m)
+        vel = ref.vel_ned_m_s
+        return M.MAVLink_position_target_global_int_message(
+            time_boot_ms=self._ms(now_us), coordinate_frame=M.MAV_FRAME_GLOBAL_INT, type_mask=self.POSITION_TARGET_MASK,
+            lat_int=int(round(lat * 1e7)), lon_int=int(round(lon * 1e7)), alt=alt, vx=vel[0], vy=vel[1], vz=vel[2],
+            afx=math.nan, afy=math.nan, afz=math.nan, yaw=ref.yaw_rad, yaw_rate=math.nan)
+
+    def servo_output_raw(self, now_us: int):
+        """What went to the plant (after injected failures) as PWM: rotors 0..1 -> 1000..2000 us,
+        the arm's torques -1..1 (of AM_TAU_MAX_NM) -> 1000..2000 us, 1500 centred."""
+        failures = getattr(self.v, "failures", None)
+        sent = failures.sent if failures is not None else None
+        if sent is None:
+            return None
+        t, rotor, tau = sent
+        tau_max = self.v.params["AM_TAU_MAX_NM"]
+        pwm = [int(round(1000 + 1000 * min(1.0, max(0.0, u)))) for u in rotor]
+        pwm += [int(round(1500 + 500 * min(1.0, max(-1.0, x / tau_max)))) for x in tau]
+        pwm += [0] * (16 - len(pwm))
+        return M.MAVLink_servo_output_raw_message(t & 0xFFFFFFFF, 0, *pwm)
+
+    def gps_global_origin(self, now_us: int):
+        o = self.v.commander.origin
+        if o is None:
+            return None
+        return M.MAVLink_gps_global_origin_message(latitude=int(round(o.lat_deg * 1e7)),
+                                                   longitude=int(round(o.lon_deg * 1e7)),
+                                                   altitude=int(round(o.alt_m * 1000)), time_usec=now_us)
+
+    def timesync(self, now_us: int):
+        """A TIMESYNC request (tc1 = 0) in ns of the vehicle clock; the peer answers it."""
+        return M.MAVLink_timesync_message(tc1=0, ts1=now_us * 1000)
+
+    def ping(self, now_us: int):
+        self._ping_seq = (self._ping_seq + 1) & 0xFFFFFFFF
+        return M.MAVLink_ping_message(time_usec=now_us, seq=self._ping_seq, target_system=0, target_component=0)
 
     # -- the arm (dialect) -------------------------------------------------------------------
     def end_effector_state(self, now_us: int):
