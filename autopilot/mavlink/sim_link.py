@@ -12,6 +12,10 @@
 Sensor groups of HIL_SENSOR are used only when all their `fields_updated` bits are set (PX4's
 rule: accel 0x7, gyro 0x38, mag 0x1C0, baro 0x1A00). Messages this link does not use are ignored.
 Plants without an arm send no ARM_JOINT_STATE; the core then flies the quadrotor alone.
+
+Injected failures (`autopilot.failure_injection`) act here, as in PX4's simulator module: on the
+sensor samples between decoding and the core, and on the commands between the core and
+HIL_ACTUATOR_CONTROLS. `simulator()` names the plant from what it sends (the ULog's ver_hw).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from typing import Callable
 from mavlink_dialect import Codec, mavlink
 
 from autopilot.core import FlightCore
+from autopilot.failure_injection import FailureInjector
 from autopilot.topics import ActuatorOutputs
 
 # The contract with the plant (tests/contract checks sitl/hil.py agrees).
@@ -56,8 +61,11 @@ class SimLinkStats:
 class SimLink:
     def __init__(self, core: FlightCore, system_id: int = 1, component_id: int = 1,
                  on_step: Callable[[int, ActuatorOutputs], None] | None = None,
-                 before_step: Callable[[int], None] | None = None, on_gps=None):
+                 before_step: Callable[[int], None] | None = None, on_gps=None,
+                 failures: FailureInjector | None = None, simulated: bool = True):
         self.core = core
+        self.failures = failures if failures is not None else FailureInjector(core.params)
+        self.simulated = simulated  # False: a --sensors link (hardware), named so in simulator()
         self.codec = Codec(system_id, component_id)
         # With ground truth the encoder stream is redundant (SIM_GROUND_TRUTH carries the joints);
         # the plant's command acknowledgements need no action.
@@ -76,6 +84,21 @@ class SimLink:
         self._truth_precise = False
         self._last_out = ActuatorOutputs(0, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0), False, False)
         self._pending: list[bytes] = []
+        self.last_controls: list[float] = [0.0] * 16  # the last HIL_ACTUATOR_CONTROLS.controls sent
+        self.peer: tuple[int, int] | None = None  # the plant's (sysid, compid)
+        self._dialect_seen = False  # ARM_JOINT_STATE or SIM_GROUND_TRUTH: this project's plant
+
+    def simulator(self) -> str:
+        """What is on the other end, from what it sent (PX4 writes the board name as ver_hw):
+        this project's MuJoCo plant speaks the arm dialect; jMAVSim uses component 51 and Gazebo
+        Classic component 200 (px4_simulator_protocol.md)."""
+        if not self.simulated:
+            return "HIL_SENSORS" + (f"_{self.peer[0]}_{self.peer[1]}" if self.peer else "")
+        if self._dialect_seen:
+            return "SITL_MUJOCO_PELICAN_ARM"
+        if self.peer is None:
+            return "SITL_UNKNOWN"
+        return {51: "SITL_JMAVSIM", 200: "SITL_GAZEBO_CLASSIC"}.get(self.peer[1], f"SITL_SIM_{self.peer[0]}_{self.peer[1]}")
 
     @property
     def bad_frames(self) -> int:
@@ -113,27 +136,34 @@ class SimLink:
     def _dispatch(self, msg) -> bytes | None:
         mid = msg.get_msgId()
         core = self.core
+        if self.peer is None:
+            self.peer = (msg.get_srcSystem(), msg.get_srcComponent())
         if mid == mavlink.MAVLINK_MSG_ID_HIL_SENSOR:
             return self._hil_sensor(msg)
         t = self.time_us if self.time_us is not None else 0
         if mid == mavlink.MAVLINK_MSG_ID_HIL_GPS:
-            vel = (msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01)
+            fix = self.failures.gps(t, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
+                                    (msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01))
+            if fix is None:
+                return None
+            lat, lon, alt, vel = fix[0], fix[1], fix[2], fix[3:]
             if msg.fix_type >= 3:
                 self.stats.gps += 1
-                core.on_gps(t, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, vel)
+                core.on_gps(t, lat, lon, alt, vel)
             if self.on_gps is not None:
-                self.on_gps(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, vel, msg.eph * 0.01, msg.epv * 0.01,
-                            msg.fix_type, msg.satellites_visible)
+                self.on_gps(lat, lon, alt, vel, msg.eph * 0.01, msg.epv * 0.01, msg.fix_type, msg.satellites_visible)
         elif mid == mavlink.MAVLINK_MSG_ID_ODOMETRY:
             if msg.estimator_type in _MOCAP_TYPES and msg.frame_id in (mavlink.MAV_FRAME_LOCAL_NED,
                                                                        mavlink.MAV_FRAME_LOCAL_FRD):
                 self.stats.mocap += 1
-                core.on_mocap(t, (msg.x, msg.y, msg.z), tuple(msg.q))
+                self.failures.mocap(core, t, (msg.x, msg.y, msg.z), tuple(msg.q))
         elif mid == mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE:
+            self._dialect_seen = True
             if not self.want_truth and msg.joint_count >= 2:
                 self.stats.joints += 1
                 core.on_joints(t, tuple(msg.position[:2]), tuple(msg.velocity[:2]))
         elif mid == mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH:
+            self._dialect_seen = True
             self.stats.truth += 1
             if not self._truth_precise:
                 self._truth_precise = True
@@ -174,12 +204,13 @@ class SimLink:
         self.time_us = t
         core = self.core
         f = msg.fields_updated
+        failures = self.failures
         if f & (GROUP_ACCEL | GROUP_GYRO) == GROUP_ACCEL | GROUP_GYRO:
-            core.on_imu(t, (msg.xacc, msg.yacc, msg.zacc), (msg.xgyro, msg.ygyro, msg.zgyro))
+            failures.imu(core, t, (msg.xacc, msg.yacc, msg.zacc), (msg.xgyro, msg.ygyro, msg.zgyro))
         if f & GROUP_MAG == GROUP_MAG:
-            core.on_mag(t, (msg.xmag, msg.ymag, msg.zmag))
+            failures.mag(core, t, (msg.xmag, msg.ymag, msg.zmag))
         if f & GROUP_BARO == GROUP_BARO:
-            core.on_baro(t, msg.abs_pressure)
+            failures.baro(core, t, msg.abs_pressure, msg.temperature)
         self.stats.sensor_samples += 1
         if self.before_step is not None:
             self.before_step(t)
@@ -191,10 +222,12 @@ class SimLink:
 
     def _actuators(self, t: int, out: ActuatorOutputs) -> bytes:
         controls = [0.0] * 16
-        for ch, u in zip(ROTOR_CHANNELS, out.rotor_cmd):
+        rotor_cmd, joint_tau = self.failures.outputs(t, out.rotor_cmd, out.joint_tau_nm)
+        for ch, u in zip(ROTOR_CHANNELS, rotor_cmd):
             controls[ch] = u
-        for ch, tau in zip(JOINT_CHANNELS, out.joint_tau_nm):
+        for ch, tau in zip(JOINT_CHANNELS, joint_tau):
             controls[ch] = max(-1.0, min(1.0, tau / self.tau_max_nm))
+        self.last_controls = controls
         self.stats.actuator_replies += 1
         return self.codec.pack(mavlink.MAVLink_hil_actuator_controls_message(
             time_usec=t, controls=controls, mode=MODE_FLAG_CUSTOM | (MODE_FLAG_ARMED if out.armed else 0),
