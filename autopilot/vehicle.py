@@ -1,6 +1,11 @@
 """The onboard vehicle: flight core, commander, navigator, missions and parameters wired together,
 as the autopilot process runs them. Transport-free: the process feeds it sensor samples (the sim
-link) and ground-link bytes, and it never reads a clock (time is the sensor clock)."""
+link) and ground-link bytes, and it never reads a clock (time is the sensor clock).
+
+`log_dir` is where the onboard ULogs are (served by the ground links' log and FTP services, the
+FTP root's `log` folder as in PX4 SITL); `failures` is the failure injection the sim link applies.
+While there is no valid position estimate, the reason (the missing aid, by name) is sent as a
+STATUSTEXT each time it changes, as PX4 reports a failing preflight check."""
 
 from __future__ import annotations
 
@@ -10,6 +15,7 @@ from pathlib import Path
 
 from autopilot.commander import Commander
 from autopilot.core import FlightCore
+from autopilot.failure_injection import FailureInjector
 from autopilot.geo import LocalOrigin
 from autopilot.mavlink.ground import GroundLinks
 from autopilot.mavlink.mission_service import MissionServer
@@ -22,12 +28,16 @@ from autopilot.params import ParamStore
 # Without GPS (motion capture only) the local frame is tied to PX4's default home.
 DEFAULT_ORIGIN = LocalOrigin(47.397742, 8.545594, 488.0)
 ORIGIN_WAIT_US = 2_000_000
+PREFLIGHT_CHECK_US = 1_000_000  # how often the position estimate's problem is looked at
 
 
 class Vehicle:
     def __init__(self, params: ParamStore, state_source: str = "estimated", system_id: int = 1,
-                 params_file: Path | None = None, component_id: int = 1, signing: SigningPolicy | None = None):
+                 params_file: Path | None = None, component_id: int = 1, signing: SigningPolicy | None = None,
+                 log_dir: Path | None = None):
         self.params = params
+        self.log_dir = Path(log_dir) if log_dir is not None else None
+        self.ftp_mounts = {"log": self.log_dir} if self.log_dir is not None else {}
         self.system_id = system_id
         self.component_id = component_id
         self.core = FlightCore(params, state_source)
@@ -38,6 +48,7 @@ class Vehicle:
         self.navigator = Navigator(lambda: self.missions.items(0), lambda: self.missions.current_seq,
                                    self.missions.set_current)
         self.commander = Commander(self.core, params, self.navigator)
+        self.failures = FailureInjector(params, seed=system_id)
         self.ground = GroundLinks(self, signing)
         self.boot_us: int = 0
         self.last_gps: GpsFix | None = None
@@ -45,6 +56,8 @@ class Vehicle:
         self.load_permille = 0.0
         self._first_state_us: int | None = None
         self._wall0 = time.time()
+        self._check_us = 0
+        self._problem: str | None = None
 
     # -- wiring ------------------------------------------------------------------------------
     def _param_changed(self, name: str, value: float) -> None:
@@ -80,6 +93,15 @@ class Vehicle:
         ev = self.commander.update(now_us)
         for severity, text in ev.texts:
             self.ground.broadcast(self.ground_statustext(severity, text))
+        if not self._check_us:
+            self._check_us = now_us + PREFLIGHT_CHECK_US  # the sensors get a second to arrive
+        elif now_us >= self._check_us:
+            self._check_us = now_us + PREFLIGHT_CHECK_US
+            problem = self.core.estimator_health(now_us).problem
+            if problem != self._problem:
+                self._problem = problem
+                if problem:
+                    self.ground.broadcast(self.ground_statustext(4, f"Preflight Fail: {problem}"))  # WARNING
 
     @staticmethod
     def ground_statustext(severity: int, text: str):

@@ -7,13 +7,21 @@
 
 Routing: HEARTBEAT from a ground station feeds the data-link-loss failsafe; PING and TIMESYNC are
 answered; COMMAND_LONG / COMMAND_INT go to the command handler; SET_MODE to the commander;
-PARAM_* to the parameter service; MISSION_* to the mission server; SET_POSITION_TARGET_*,
-SET_ATTITUDE_TARGET and the dialect's SET_END_EFFECTOR_POSITION_TARGET are offboard setpoints.
+PARAM_* to the parameter service; MISSION_* to the mission server; LOG_* to the link's log
+service (`log_transfer`); FILE_TRANSFER_PROTOCOL to the link's FTP server (`ftp`);
+SET_POSITION_TARGET_*, SET_ATTITUDE_TARGET and the dialect's SET_END_EFFECTOR_POSITION_TARGET are
+offboard setpoints.
+
+Each link has its own streams (`streams.LinkStreams`, PX4's table for its kind), log and FTP
+services, as each PX4 MAVLink instance has; their replies go to the link the request came on.
 
 Commands are acknowledged as PX4 does: COMMAND_ACK from this system/component to the sender,
-with the command's id; a retransmission (same command and parameters from the same sender within
-a second of the first) is acknowledged again with the first result and not executed twice;
-unknown commands get MAV_RESULT_UNSUPPORTED; refusals carry a STATUSTEXT saying why.
+with the command's id; a retransmission of an action (same command and parameters from the same
+sender within a second of the first) is acknowledged again with the first result and not
+executed twice; requests for data and stream settings (`streams.StreamService.COMMANDS`) and
+MAV_CMD_INJECT_FAILURE are answered every time; unknown commands get MAV_RESULT_UNSUPPORTED;
+refusals carry a STATUSTEXT saying why. Every STATUSTEXT sent is also handed to `on_statustext`
+once (the ULog's logged messages).
 """
 
 from __future__ import annotations
@@ -25,15 +33,21 @@ from mavlink_dialect import Codec, mavlink
 
 from autopilot.commander import ACCEPTED, FORCE_MAGIC, OffboardSetpoint, Result
 from autopilot.kinematics import quat_to_euler_zyx
+from autopilot.mavlink.ftp import FtpServer
+from autopilot.mavlink.log_transfer import LogFolder, LogTransfer
 from autopilot.mavlink.signing import SigningPolicy
-from autopilot.mavlink.telemetry import DEFAULT_RATES_HZ, Telemetry
+from autopilot.mavlink.streams import LinkStreams, StreamService
+from autopilot.mavlink.telemetry import Telemetry
 from autopilot.topics import EeTarget
 
 M = mavlink
 RETRY_WINDOW_US = 1_000_000
+MAX_POLL_INTERVAL_US = 10_000  # the ground links are serviced at least every 10 ms
 # Commands PX4 accepts when sent to every system (evaluate_target_ok): capability requests only.
 BROADCAST_COMMANDS = (M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, M.MAV_CMD_REQUEST_PROTOCOL_VERSION)
 GCS_TYPES = (M.MAV_TYPE_GCS,)
+LOG_MESSAGES = frozenset((M.MAVLINK_MSG_ID_LOG_REQUEST_LIST, M.MAVLINK_MSG_ID_LOG_REQUEST_DATA,
+                          M.MAVLINK_MSG_ID_LOG_ERASE, M.MAVLINK_MSG_ID_LOG_REQUEST_END))
 # SET_POSITION_TARGET type_mask bits
 POS_IGNORE = 0b111
 VEL_IGNORE = 0b111 << 3
@@ -47,8 +61,9 @@ class Link:
     name: str
     profile: str
     codec: Codec
-    intervals_us: dict[int, int] = field(default_factory=dict)
-    next_due_us: dict[int, int] = field(default_factory=dict)
+    streams: LinkStreams
+    logs: LogTransfer
+    ftp: FtpServer
     outbox: list = field(default_factory=list)  # message objects to send on this link
     received: int = 0
 
@@ -58,6 +73,28 @@ def statustext(severity: int, text: str):
     msg = M.MAVLink_statustext_message(severity=severity, text=text[:50].encode())
     msg.full_text = text
     return msg
+
+
+def datagrams(data: bytes, max_len: int = 1400) -> list[bytes]:
+    """`data` (whole MAVLink frames, as poll() returns them) cut into datagrams of at most
+    `max_len` bytes at frame boundaries, as PX4 fills its UDP buffer up to the MTU: receivers
+    such as MAVSDK read at most 2 KiB per datagram and would lose the rest."""
+    if len(data) <= max_len:
+        return [data] if data else []
+    out, start, pos, n = [], 0, 0, len(data)
+    while pos < n:
+        if data[pos] == 0xFD and pos + 2 < n:
+            size = 12 + data[pos + 1] + (13 if data[pos + 2] & 1 else 0)
+        elif data[pos] == 0xFE and pos + 1 < n:
+            size = 8 + data[pos + 1]
+        else:  # not a frame start: send the rest as it is
+            break
+        if pos + size - start > max_len and pos > start:
+            out.append(data[start:pos])
+            start = pos
+        pos += size
+    out.append(data[start:])
+    return out
 
 
 def _chunks(msg, text_id: int) -> list:
@@ -76,18 +113,26 @@ class GroundLinks:
         self.v = vehicle
         self.signing = signing if signing is not None else SigningPolicy()  # MAVLink 2 signing, as PX4
         self.telemetry = Telemetry(vehicle)
+        self.stream_service = StreamService(self.telemetry)
         self.links: list[Link] = []
         self._recent: dict[tuple, tuple[int, Result]] = {}  # (sender, command, params) -> (time, result)
         self._broadcast: list = []
         self._text_id = 0
+        self.on_statustext = None  # (now_us, severity, text) for every STATUSTEXT sent
 
     def add_link(self, name: str, profile: str) -> Link:
-        link = Link(name, profile, Codec(self.v.system_id, self.v.component_id))
-        link.intervals_us = {mid: int(1e6 / hz) for mid, hz in DEFAULT_RATES_HZ[profile].items()}
-        link.intervals_us[M.MAVLINK_MSG_ID_HEARTBEAT] = 1_000_000
+        v = self.v
+        sid, cid = v.system_id, v.component_id
+        link = Link(name, profile, Codec(sid, cid), LinkStreams(profile, self.telemetry.builders.__contains__),
+                    LogTransfer(LogFolder(getattr(v, "log_dir", None)), sid, cid),
+                    FtpServer(getattr(v, "ftp_mounts", {}), sid, cid))
         self.links.append(link)
         self.signing.attach(name, link.codec)
         return link
+
+    def poll_interval_us(self) -> int:
+        """How often poll() should run: the shortest stream interval of any link, at most 10 ms."""
+        return min([MAX_POLL_INTERVAL_US] + [lk.streams.shortest_interval_us() for lk in self.links])
 
     # -- incoming ----------------------------------------------------------------------------
     def receive(self, link: Link, data: bytes, now_us: int, final: bool = True) -> None:
@@ -143,6 +188,10 @@ class GroundLinks:
             if not self._for_us(msg):
                 return []
             return self._offboard(msg, now_us)
+        if mid == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
+            return link.ftp.handle(msg, now_us)
+        if mid in LOG_MESSAGES:
+            return link.logs.handle(msg, now_us)
         out = v.params_service.handle(msg, now_us)
         if out:
             if mid == M.MAVLINK_MSG_ID_PARAM_SET:  # a change is announced on every link, as PX4 does
@@ -160,7 +209,10 @@ class GroundLinks:
                tuple(p if p == p else "nan" for p in params), getattr(msg, "frame", None))
         extra: list = []
         seen = self._recent.get(key)
-        if seen is not None and now_us - seen[0] <= RETRY_WINDOW_US:
+        service = self._service_command(link, msg.command, params, now_us, extra)
+        if service is not None:
+            result = service  # a data request or setting: answered every time
+        elif seen is not None and now_us - seen[0] <= RETRY_WINDOW_US:
             result = seen[1]  # a retransmission: acknowledge again, do not execute twice
         else:
             result = self._execute(msg.command, params, is_int, getattr(msg, "frame", None), now_us, extra)
@@ -175,6 +227,19 @@ class GroundLinks:
             self._broadcast.append(statustext(M.MAV_SEVERITY_WARNING if result.result != M.MAV_RESULT_UNSUPPORTED
                                               else M.MAV_SEVERITY_INFO, result.reason))
         return out
+
+    def _service_command(self, link: Link, cmd: int, p: tuple, now_us: int, extra: list) -> Result | None:
+        """Commands of the services (streams, message requests, failure injection); None for others."""
+        r = self.stream_service.command(link.streams, cmd, p, now_us, extra)
+        if r is not None:
+            return r
+        if cmd == M.MAV_CMD_INJECT_FAILURE:
+            r = self.v.failures.inject(p[0], p[1], p[2], now_us)
+            if r.result == M.MAV_RESULT_ACCEPTED:
+                self._broadcast.append(statustext(M.MAV_SEVERITY_WARNING, r.reason))
+                return ACCEPTED
+            return r
+        return None
 
     def _execute(self, cmd: int, p: tuple, is_int: bool, frame, now_us: int, extra: list) -> Result:
         v = self.v
@@ -237,15 +302,6 @@ class GroundLinks:
             pitch = math.radians(p[2]) if math.isfinite(p[2]) else (cur.pitch_rad if cur else 0.0)
             yaw = math.radians(p[3]) if math.isfinite(p[3]) else (cur.yaw_rad if cur else v.commander._yaw())
             return c.ee_goto(now_us, EeTarget(pos, yaw, pitch))
-        if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(p[0], p[1], now_us)
-        if cmd == M.MAV_CMD_REQUEST_MESSAGE:
-            return self._request_message(p[0], now_us, extra)
-        if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            extra.append(self.telemetry.autopilot_version(now_us))
-            return ACCEPTED
-        if cmd == M.MAV_CMD_GET_HOME_POSITION:
-            return self._request_message(M.MAVLINK_MSG_ID_HOME_POSITION, now_us, extra)
         if cmd == M.MAV_CMD_PREFLIGHT_STORAGE:
             if p[0] == 1:
                 v.params_service.save()
@@ -277,39 +333,6 @@ class GroundLinks:
                 return Result(M.MAV_RESULT_DENIED, "end-effector target must be finite")
             return pos
         return self._global_to_local(x, y, z, is_int, frame)
-
-    def _set_interval(self, msg_id, interval, now_us: int) -> Result:
-        if not (math.isfinite(msg_id) and math.isfinite(interval)):
-            return Result(M.MAV_RESULT_DENIED, "set message interval: non-finite parameters")
-        mid = int(msg_id)
-        if mid not in self.telemetry.builders:
-            return Result(M.MAV_RESULT_DENIED, f"set message interval: message {mid} not streamed")
-        if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
-            return Result(M.MAV_RESULT_DENIED, "set message interval: HEARTBEAT is always 1 Hz")
-        for link in self.links:  # PX4 applies it to the link the request came on; ours share settings
-            if interval < 0:
-                link.intervals_us.pop(mid, None)
-            elif interval == 0:
-                hz = DEFAULT_RATES_HZ[link.profile].get(mid)
-                if hz:
-                    link.intervals_us[mid] = int(1e6 / hz)
-            else:
-                link.intervals_us[mid] = max(int(interval), 1000)
-            link.next_due_us.pop(mid, None)
-        return ACCEPTED
-
-    def _request_message(self, msg_id, now_us: int, extra: list) -> Result:
-        if not math.isfinite(msg_id):
-            return Result(M.MAV_RESULT_DENIED, "request message: non-finite id")
-        mid = int(msg_id)
-        if mid in (395, 397, 300):  # COMPONENT_INFORMATION, COMPONENT_METADATA, PROTOCOL_VERSION
-            return Result(M.MAV_RESULT_UNSUPPORTED, "")
-        msg = self.telemetry.build(mid, now_us)
-        if msg is None:
-            return Result(M.MAV_RESULT_DENIED, "" if mid == M.MAVLINK_MSG_ID_HOME_POSITION else
-                          f"request message: {mid} not available")
-        extra.append(msg)
-        return ACCEPTED
 
     # -- offboard ----------------------------------------------------------------------------
     def _offboard(self, msg, now_us: int) -> list:
@@ -393,22 +416,31 @@ class GroundLinks:
                 self._broadcast.append(M.MAVLink_mission_item_reached_message(seq=seq))
             self._broadcast.append(self.telemetry.mission_current(now_us))
         out: dict[Link, bytes] = {}
+        texts: dict[int, object] = {}
+        build, sample = self.telemetry.build, self.telemetry.sample
         for link in self.links:
             msgs = link.outbox
             link.outbox = []
             msgs.extend(self._broadcast)
             msgs.extend(extra)  # param lists and mission retries go to every link (PX4 broadcasts them)
-            for mid, iv in link.intervals_us.items():
-                due = link.next_due_us.get(mid)
-                if due is None or now_us >= due:
-                    link.next_due_us[mid] = (now_us if due is None or now_us - due > iv else due) + iv
-                    m = self.telemetry.build(mid, now_us)
-                    if m is not None:
-                        msgs.append(m)
+            msgs.extend(link.logs.poll(now_us))
+            msgs.extend(link.ftp.poll(now_us))
+            streams = link.streams
+            for mid in streams.due(now_us):
+                if streams.intervals_us[mid] < 0:  # unlimited: each new sample once
+                    s = sample(mid)
+                    if s is None or streams.last_sample.get(mid) is s:
+                        continue
+                    streams.last_sample[mid] = s
+                m = build(mid, now_us)
+                if m is not None:
+                    msgs.append(m)
             if msgs:
                 pack = link.codec.pack
                 frames = []
                 for m in msgs:
+                    if m.get_msgId() == M.MAVLINK_MSG_ID_STATUSTEXT:
+                        texts[id(m)] = m
                     if len(getattr(m, "full_text", "")) > 50:
                         self._text_id = self._text_id % 65535 + 1
                         frames.extend(pack(c) for c in _chunks(m, self._text_id))
@@ -416,4 +448,12 @@ class GroundLinks:
                         frames.append(pack(m))
                 out[link] = b"".join(frames)
         self._broadcast = []
+        if self.on_statustext is not None:
+            for m in texts.values():
+                text = getattr(m, "full_text", None)
+                if text is None:
+                    raw = m.text
+                    text = raw.decode("utf-8", "replace") if isinstance(raw, bytes) else raw
+                    text = text.split("\0", 1)[0]
+                self.on_statustext(now_us, m.severity, text)
         return out

@@ -32,7 +32,7 @@ class GroundVehicle(threading.Thread):
         self.policy = SigningPolicy(KeyStore(key_file) if key_file is not None else None, unsigned_link)
         self.vehicle = Vehicle(ParamStore("tuned"), "estimated", system_id=sysid, signing=self.policy)
         self.link = self.vehicle.ground.add_link("gcs", "normal")
-        self.link.intervals_us[0] = int(1e6 / heartbeat_hz)
+        self.link.streams.set_interval(0, int(1e6 / heartbeat_hz))
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(POLL_S)

@@ -310,9 +310,9 @@ class SpyCore(FlightCore):
         self.calls.append(("mag", time_us))
         super().on_mag(time_us, mag)
 
-    def on_baro(self, time_us, p):
+    def on_baro(self, time_us, p, *temperature):
         self.calls.append(("baro", time_us))
-        super().on_baro(time_us, p)
+        super().on_baro(time_us, p, *temperature)
 
     def on_joints(self, time_us, q, qd):
         self.calls.append(("joints", time_us))
@@ -427,3 +427,42 @@ def test_quadrotor_alone_holds_position_on_gps_baro_mag_for_5s(preset, gains):
     assert link.stats.sensor_samples == link.stats.actuator_replies == n
     st = core.bus.state
     assert math.dist(st.pos_ned_m, (0.0, 0.0, 0.0)) < 0.5  # the estimate agrees it held
+
+
+def test_with_the_default_aid_the_autopilot_publishes_attitude_and_says_why_it_cannot_arm():
+    """PX4's jMAVSim as the plant and the default aid (motion capture, which jMAVSim never sends):
+    the vehicle behind the sim link and ground links (sans-IO, as amv-autopilot wires them)
+    publishes the IMU + magnetometer attitude, names the missing aid and refuses to arm for it."""
+    from autopilot.kinematics import quat_to_euler_zyx
+    from autopilot.vehicle import Vehicle
+
+    vehicle = Vehicle(ParamStore("tuned"), "estimated", system_id=1)
+    link = SimLink(vehicle.core, system_id=1, component_id=1, before_step=vehicle.before_step,
+                   on_gps=vehicle.on_gps, failures=vehicle.failures)
+    gcs = vehicle.ground.add_link("api", "onboard")
+    rx = Codec(245, 190)
+    sim = JMavSimLike("realistic")
+    sim.plant.reset("ground")
+    got = []
+    for k in range(500):  # 2 s at 250 Hz
+        replies = [m for m in rx.parse(link.receive(sim.step_bytes())) if m.get_msgId() == HIL_ACTUATOR_CONTROLS]
+        sim.apply_and_advance(replies[0])
+        if k % 3 == 0:
+            got += rx.parse(vehicle.ground.poll(link.time_us).get(gcs, b""), final=True)
+    att = [m for m in got if m.get_type() == "ATTITUDE"]
+    assert len(att) > 100, "attitude is published without position aiding"
+    yaw, pitch, roll = quat_to_euler_zyx(sim.plant.truth().q_wxyz)
+    a = att[-1]
+    assert abs(a.roll - roll) < math.radians(1) and abs(a.pitch - pitch) < math.radians(1)
+    assert abs(math.remainder(a.yaw - yaw, 2 * math.pi)) < math.radians(3)
+    assert not [m for m in got if m.get_type() == "LOCAL_POSITION_NED"]
+    why = "no motion capture (ODOMETRY) received: use --aid gps or send ODOMETRY"
+    texts = "".join(m.text for m in got if m.get_type() == "STATUSTEXT")
+    assert f"Preflight Fail: {why}" in texts
+    cmd = mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    vehicle.ground.receive(gcs, rx.pack(cmd), link.time_us)
+    out = rx.parse(vehicle.ground.poll(link.time_us).get(gcs, b""), final=True)
+    ack = [m for m in out if m.get_type() == "COMMAND_ACK"][0]
+    assert ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    assert f"Arming denied: {why}" in "".join(m.text for m in out if m.get_type() == "STATUSTEXT")
+    assert link.simulator() == "SITL_JMAVSIM"  # the ULog's ver_hw

@@ -7,11 +7,12 @@
     ack = sim.command(400, 1)           # COMMAND_LONG, stepped until its COMMAND_ACK arrives
 
 The sensor clock is fake and exact: step k is at k * 2 ms. Every sample is fed to the core exactly as the
-autopilot process does (IMU, magnetometer, barometer, GPS also to `Vehicle.on_gps`, motion capture, joints),
-then `before_step`, `core.step`, `plant.apply`, `plant.advance`. Both ground links exist: "api" (the
+autopilot process does (through the vehicle's failure injection: IMU, magnetometer, barometer, GPS also to
+`Vehicle.on_gps`, motion capture, joints), then `before_step`, `core.step`, `plant.apply` (the commands after
+failure injection), `plant.advance`; the ground links are polled every 10 ms (more often when a stream asks). Both ground links exist: "api" (the
 "onboard" stream profile MAVSDK gets on 14540) and "gcs" (the "normal" profile QGC gets on 14550).
 
-Tests reach all of this through fixtures only (`ground_sim`, `flying_sim`, `air_sim`, `make_sim`,
+Tests reach all of this through fixtures only (`ground_sim`, `flying_sim`, `air_sim`, `make_sim`, `sim_factory`,
 `replies_text`, `bad_input_table`): no test module imports this file, so another conftest.py elsewhere
 in the repository cannot shadow it.
 
@@ -35,7 +36,6 @@ from sitl.plant import Plant
 
 NAN = float("nan")
 GCS_SYSID, GCS_COMPID = 245, 190  # MAVSDK's defaults
-POLL_US = 10_000
 
 RESULT_NAMES = {v: k.removeprefix("MAV_RESULT_") for k, v in vars(M).items()
                 if k.startswith("MAV_RESULT_") and isinstance(v, int) and k != "MAV_RESULT_ENUM_END"}
@@ -63,11 +63,12 @@ class Rx:
 
 
 class Sim:
-    def __init__(self, keyframe: str = "ground", in_air: bool = False, overrides: dict | None = None):
-        self.plant = Plant("realistic", seed=0)
+    def __init__(self, keyframe: str = "ground", in_air: bool = False, overrides: dict | None = None,
+                 log_dir=None, sensors=None):
+        self.plant = Plant("realistic", seed=0, **({"sensors": sensors} if sensors is not None else {}))
         self.plant.reset(keyframe)
         self.params = ParamStore("tuned", overrides)
-        self.vehicle = Vehicle(self.params, "estimated", system_id=1)
+        self.vehicle = Vehicle(self.params, "estimated", system_id=1, log_dir=log_dir)
         self.core = self.vehicle.core
         self.commander = self.vehicle.commander
         self.ground = self.vehicle.ground
@@ -80,6 +81,7 @@ class Sim:
         self.log: list[Rx] = []
         self.last_sample = None
         self.step_us = self.plant.step_us
+        self.next_poll_us = 0
 
     # -- the clock ---------------------------------------------------------------------------
     @property
@@ -88,30 +90,35 @@ class Sim:
 
     def step(self, n: int = 1) -> None:
         core, v, plant = self.core, self.vehicle, self.plant
+        fail = v.failures  # injected failures act between plant and core, as on the sim link
         for _ in range(n):
             t = self.k * self.step_us
             s = plant.sample()
-            core.on_imu(t, s.imu.accel_frd_m_s2, s.imu.gyro_frd_rad_s)
+            fail.imu(core, t, s.imu.accel_frd_m_s2, s.imu.gyro_frd_rad_s)
             if s.mag:
-                core.on_mag(t, s.mag.mag_frd_gauss)
+                fail.mag(core, t, s.mag.mag_frd_gauss)
             if s.baro:
-                core.on_baro(t, s.baro.pressure_hpa)
+                fail.baro(core, t, s.baro.pressure_hpa, s.baro.temperature_degc)
             if s.gps:
                 g = s.gps
-                core.on_gps(t, g.lat_deg, g.lon_deg, g.alt_msl_m, g.vel_ned_m_s)
-                v.on_gps(g.lat_deg, g.lon_deg, g.alt_msl_m, g.vel_ned_m_s, g.eph_m, g.epv_m, g.fix_type,
-                         g.satellites)
+                fix = fail.gps(t, g.lat_deg, g.lon_deg, g.alt_msl_m, g.vel_ned_m_s)
+                if fix is not None:
+                    core.on_gps(t, fix[0], fix[1], fix[2], fix[3:])
+                    v.on_gps(fix[0], fix[1], fix[2], fix[3:], g.eph_m, g.epv_m, g.fix_type, g.satellites)
             if s.mocap:
-                core.on_mocap(t, s.mocap.pos_ned_m, s.mocap.q_wxyz)
+                fail.mocap(core, t, s.mocap.pos_ned_m, s.mocap.q_wxyz)
             if s.joints:
                 core.on_joints(t, s.joints.q_rad, s.joints.qdot_rad_s)
             v.before_step(t)
             out = core.step(t)
-            plant.apply(out.rotor_cmd, out.joint_tau_nm)
+            plant.apply(*fail.outputs(t, out.rotor_cmd, out.joint_tau_nm))
             plant.advance()
             self.last_sample = s
-            if t % POLL_US == 0:
+            if t >= self.next_poll_us:  # as the autopilot process: every 10 ms, or faster for fast streams
                 self.poll(t)
+                period = self.ground.poll_interval_us()
+                nxt = self.next_poll_us + period
+                self.next_poll_us = nxt if nxt > t else t + period
             self.k += 1
 
     def poll(self, t: int) -> None:
@@ -165,7 +172,16 @@ class Sim:
         return n / ((t_to_us - t_from_us) * 1e-6)
 
     def texts(self, since: int = 0, link: str = "api") -> list[str]:
-        return [m.text for m in self.replies("STATUSTEXT", since, link)]
+        """The STATUSTEXTs, long ones joined from their MAVLink 2 chunks (same id, ended by a short one)."""
+        out, parts = [], {}
+        for m in self.replies("STATUSTEXT", since, link):
+            if not m.id:
+                out.append(m.text)
+                continue
+            parts.setdefault(m.id, []).append(m.text)
+            if len(m.text) < 50:
+                out.append("".join(parts.pop(m.id)))
+        return out
 
     def mark(self) -> int:
         return len(self.log)
@@ -313,11 +329,13 @@ def describe_replies(sim: Sim, since: int, link: str = "api") -> str:
     skip = {"HEARTBEAT", "SYS_STATUS", "EXTENDED_SYS_STATE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED",
             "ATTITUDE", "ATTITUDE_QUATERNION", "GPS_RAW_INT", "BATTERY_STATUS", "HOME_POSITION", "ALTITUDE",
             "VFR_HUD", "ESTIMATOR_STATUS", "SYSTEM_TIME", "MISSION_CURRENT", "END_EFFECTOR_STATE",
-            "ARM_JOINT_STATE"}
+            "ARM_JOINT_STATE", "HIGHRES_IMU", "ODOMETRY", "ATTITUDE_TARGET",
+            "POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_GLOBAL_INT", "SCALED_PRESSURE", "SERVO_OUTPUT_RAW",
+            "GPS_GLOBAL_ORIGIN", "TIMESYNC"}
     parts: list[str] = []
     for m in sim.replies(None, since, link):
         t = m.get_type()
-        if t in skip:
+        if t in skip or (t == "PING" and m.target_system == 0):  # the vehicle's own PING requests
             continue
         if t == "COMMAND_ACK":
             s = f"COMMAND_ACK {RESULT_NAMES.get(m.result, m.result)}"
@@ -344,6 +362,12 @@ def describe_replies(sim: Sim, since: int, link: str = "api") -> str:
 @pytest.fixture
 def make_sim():
     """Sim(keyframe, in_air, overrides) for tests that need to start from something else."""
+    return Sim
+
+
+@pytest.fixture(scope="session")
+def sim_factory():
+    """The same as make_sim, for module-scoped fixtures (one flight shared by a module's tests)."""
     return Sim
 
 

@@ -29,7 +29,8 @@ R = M  # enums
 TELEMETRY = {"HEARTBEAT", "SYS_STATUS", "EXTENDED_SYS_STATE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED",
              "ATTITUDE", "ATTITUDE_QUATERNION", "GPS_RAW_INT", "BATTERY_STATUS", "HOME_POSITION", "ALTITUDE",
              "VFR_HUD", "ESTIMATOR_STATUS", "SYSTEM_TIME", "MISSION_CURRENT", "END_EFFECTOR_STATE",
-             "ARM_JOINT_STATE"}
+             "ARM_JOINT_STATE", "HIGHRES_IMU", "ODOMETRY", "ATTITUDE_TARGET", "POSITION_TARGET_LOCAL_NED",
+             "POSITION_TARGET_GLOBAL_INT", "SCALED_PRESSURE", "SERVO_OUTPUT_RAW", "GPS_GLOBAL_ORIGIN", "TIMESYNC"}
 
 
 # -- what a case does and expects ------------------------------------------------------------------
@@ -48,7 +49,9 @@ class Case:
 
 
 def replies(sim, mark):
-    return [m for m in sim.replies(None, mark) if m.get_type() not in TELEMETRY]
+    """What came back after `mark` except the streams (the vehicle's own PING requests included)."""
+    return [m for m in sim.replies(None, mark) if m.get_type() not in TELEMETRY
+            and not (m.get_type() == "PING" and m.target_system == 0)]
 
 
 def ack_is(cmd, result):
@@ -268,7 +271,7 @@ GROUND = [
          cmd(M.MAV_CMD_REQUEST_MESSAGE, 9999), ack_is(M.MAV_CMD_REQUEST_MESSAGE, R.MAV_RESULT_DENIED)),
     Case("interval-unknown", "SET_MESSAGE_INTERVAL for message id 9999", "ground",
          cmd(M.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 100_000),
-         ack_is(M.MAV_CMD_SET_MESSAGE_INTERVAL, R.MAV_RESULT_DENIED)),
+         ack_is(M.MAV_CMD_SET_MESSAGE_INTERVAL, R.MAV_RESULT_FAILED)),  # PX4: no stream for it
     Case("unknown-command", "COMMAND_LONG 31999 (unknown command)", "ground", cmd(31999, 1),
          ack_is(31999, R.MAV_RESULT_UNSUPPORTED)),
     Case("speed-50", "DO_CHANGE_SPEED 50 m/s", "ground", cmd(M.MAV_CMD_DO_CHANGE_SPEED, 1, 50, -1, 0),

@@ -103,7 +103,7 @@ def test_ping_request_is_answered_with_the_same_time_and_seq_addressed_to_the_se
     mark = sim.send(M.MAVLink_ping_message(123_456_789, 42, 0, 0))
     sim.fly(0.02)
     # Then one PING comes back with the same time_usec and seq, targeted at 245/190
-    pings = sim.replies("PING", mark)
+    pings = [m for m in sim.replies("PING", mark) if m.target_system != 0]  # not the vehicle's own requests
     assert len(pings) == 1
     p = pings[0]
     assert (p.time_usec, p.seq) == (123_456_789, 42)
@@ -218,7 +218,10 @@ def test_default_streams_follow_the_link_profile(ground_sim):
     assert rate("GLOBAL_POSITION_INT", "gcs") == pytest.approx(5, abs=0.5)
     assert rate("ATTITUDE", "gcs") == pytest.approx(15, abs=1)
     assert rate("VFR_HUD", "gcs") == pytest.approx(4, abs=0.5)
-    assert rate("ATTITUDE_QUATERNION", "gcs") == 0  # not in PX4's normal profile
+    assert rate("ATTITUDE_QUATERNION", "gcs") == pytest.approx(10, abs=1)  # PX4's normal profile
+    assert rate("HIGHRES_IMU", "gcs") == 0  # onboard profile only
+    assert rate("HIGHRES_IMU", "api") == pytest.approx(50, abs=2)
+    assert rate("ATTITUDE", "api") == pytest.approx(100, abs=3)
     for link in ("api", "gcs"):
         assert rate("HOME_POSITION", link) == pytest.approx(0.5, abs=0.26), link
         assert rate("BATTERY_STATUS", link) == pytest.approx(0.5, abs=0.26), link
