@@ -34,6 +34,7 @@ import typer
 from autopilot.core import STATE_SOURCES, FlightCore
 from autopilot.vehicle import Vehicle
 from autopilot.mavlink.endpoint import EndpointError, open_endpoint, parse_uri
+from autopilot.mavlink.ground import datagrams
 from autopilot.mavlink.signing import KeyStore, KeyStoreError, SigningPolicy, readable_by_others
 from autopilot.mavlink.sim_link import SimLink
 from autopilot.params import PRESETS, ParamError, ParamStore
@@ -195,7 +196,7 @@ def main_command(
     check_unsigned_link(unsigned_link, binds, force_unsigned_link)
     signing = open_signing(signing_key_file, unsigned_link)
     sys.exit(fly(uri, params, state, targets, scenario is not None, duration, record, instance, timing, spin_us,
-                 ground, params_file, speed_factor, remote_host, ulog_dir, signing, binds))
+                 ground, params_file, speed_factor, remote_host, ulog_dir, signing, binds, simulated=is_sim))
 
 
 GROUND_PORTS = {"api": (14580, 14540), "gcs": (18570, 14550)}  # (local base, remote base) as PX4 SITL
@@ -275,11 +276,12 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
         record: Path | None, instance: int, timing: Path | None = None, spin_us: float = 300.0,
         ground: bool = True, params_file: Path | None = None, speed_factor: float = 1.0,
         remote_host: str = "127.0.0.1", ulog_dir: Path | None = None, signing: SigningPolicy | None = None,
-        binds: dict[str, str] | None = None) -> int:
+        binds: dict[str, str] | None = None, simulated: bool = True) -> int:
     signing = signing if signing is not None else SigningPolicy()
     binds = binds or dict.fromkeys(GROUND_PORTS, DEFAULT_BIND)
     signing.set_unix_time(time.time())
-    vehicle = Vehicle(params, state, system_id=instance + 1, params_file=params_file, signing=signing)
+    vehicle = Vehicle(params, state, system_id=instance + 1, params_file=params_file, signing=signing,
+                      log_dir=ulog_dir)
     for w in vehicle.load_warnings:
         log(f"parameters: {w}")
     vehicle.scale_failsafe_timeouts(speed_factor)
@@ -288,8 +290,12 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
         vehicle.commander.arm_in_air()
     recorder = Recorder(record, core)
     timer = LoopTimer(core, timing)
-    flight_log = FlightLogger(ulog_dir, core, params, lambda: vehicle.commander.nav)
-    signing.on_text = flight_log.message
+    link_box: list = []  # the current sim link, for the log's view of the plant and outputs
+    flight_log = FlightLogger(ulog_dir, core, params, lambda: vehicle.commander.nav, vehicle=vehicle,
+                              simulator=lambda: link_box[0].simulator() if link_box else "SITL_UNKNOWN",
+                              controls=lambda: link_box[0].last_controls if link_box else None)
+    # Every STATUSTEXT sent (signing's included) becomes a logged message once, at the time it is sent.
+    vehicle.ground.on_statustext = flight_log.message
     links = []
     if ground:
         for name, profile in (("api", "onboard"), ("gcs", "normal")):
@@ -323,7 +329,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
             core.set_ee_target(pending.pop(0).target)
         vehicle.before_step(t_us)
 
-    last_ground_us = [0]
+    next_ground_us = [0]
 
     def service_ground(now_us: int) -> None:
         for link, sock, remote in links:
@@ -339,11 +345,15 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
         for link, data in vehicle.ground.poll(now_us).items():
             for lk, sock, remote in links:
                 if lk is link:
-                    try:
-                        sock.sendto(data, remote)
-                    except OSError:
-                        pass  # nobody listening on the remote port: UDP drops it, as PX4's does
-        last_ground_us[0] = now_us
+                    for dgram in datagrams(data):
+                        try:
+                            sock.sendto(dgram, remote)
+                        except OSError:
+                            pass  # nobody listening on the remote port: UDP drops it, as PX4's does
+        # Every 10 ms, or at the shortest stream interval (a 200 Hz HIGHRES_IMU), keeping the phase.
+        period = vehicle.ground.poll_interval_us()
+        nxt = next_ground_us[0] + period
+        next_ground_us[0] = nxt if nxt > now_us else now_us + period
 
     link = None
     try:
@@ -355,7 +365,8 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
             if hasattr(ep, "spin_s"):
                 ep.spin_s = spin_us * 1e-6
             link = SimLink(core, system_id=instance + 1, component_id=1, on_step=on_step, before_step=before_step,
-                           on_gps=vehicle.on_gps)
+                           on_gps=vehicle.on_gps, failures=vehicle.failures, simulated=simulated)
+            link_box[:] = [link]
             ep.send(link.connected())
             done = False
             while not stop["flag"]:
@@ -373,7 +384,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
                     except OSError:
                         break
                 now = link.time_us
-                if links and now is not None and now - last_ground_us[0] >= 10_000:
+                if links and now is not None and now >= next_ground_us[0]:
                     service_ground(now)
                 if duration_s is not None and first_us and now is not None and \
                         now - first_us[0] >= int(round(duration_s * 1e6)):

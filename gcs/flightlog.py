@@ -190,8 +190,10 @@ def load_record(path: str | Path, sysid: int | None = None) -> tuple[dict[str, n
 
 
 def record_from_ulog(path: str | Path) -> dict[str, np.ndarray]:
-    """The record from an onboard ULog (`autopilot.ulog`): every topic is logged at the same
-    instants, so rows are the `vehicle_local_position` samples and the others join on time."""
+    """The record from an onboard ULog (`autopilot.ulog`). PX4 logs each topic at its own interval,
+    so rows are the samples of the fastest position topic (the arm's `end_effector_state`, else
+    `vehicle_local_position`) and every other field is linearly interpolated at those instants
+    (NaN outside its samples)."""
     try:
         from pyulog import ULog
 
@@ -201,22 +203,24 @@ def record_from_ulog(path: str | Path) -> dict[str, np.ndarray]:
     topics = {d.name: d.data for d in log.data_list}
     if "vehicle_local_position" not in topics:
         raise LogError(f"{path}: no vehicle_local_position topic (not a flight log of this autopilot)")
-    lp = topics["vehicle_local_position"]
-    t = lp["timestamp"].astype(np.int64)
+    grid = topics.get("end_effector_state", topics["vehicle_local_position"])
+    t = grid["timestamp"].astype(np.int64)
     rec: dict[str, np.ndarray] = {"time_s": (t - t[0]) * 1e-6}
 
     def joined(topic: str, field: str) -> np.ndarray:
         d = topics.get(topic)
-        out = np.full(len(t), np.nan)
         if d is None or field not in d:
-            return out
-        idx = np.searchsorted(t, d["timestamp"].astype(np.int64))
-        ok = (idx < len(t)) & (t[np.minimum(idx, len(t) - 1)] == d["timestamp"])
-        out[idx[ok]] = d[field][ok]
+            return np.full(len(t), np.nan)
+        if d is grid:
+            return d[field].astype(float)
+        ts = d["timestamp"].astype(np.int64)
+        v = d[field].astype(float)
+        out = np.interp(t, ts, v)
+        out[(t < ts[0]) | (t > ts[-1])] = np.nan
         return out
 
     for a, f in (("n", "x"), ("e", "y"), ("d", "z")):
-        rec[f"quad_{a}_m"] = lp[f].astype(float)
+        rec[f"quad_{a}_m"] = joined("vehicle_local_position", f)
     q = np.stack([joined("vehicle_attitude", f"q[{i}]") for i in range(4)], axis=1)
     ypr = np.array([quat_to_euler_zyx(x) if np.all(np.isfinite(x)) else (np.nan,) * 3 for x in q]).reshape(-1, 3)
     rec["quad_roll_rad"], rec["quad_pitch_rad"], rec["quad_yaw_rad"] = ypr[:, 2], ypr[:, 1], ypr[:, 0]

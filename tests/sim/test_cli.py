@@ -101,7 +101,7 @@ def test_ulog_of_an_in_process_run_reads_in_pyulog(tmp_path):
     assert main(["paper", "--duration", "2", "--no-figures", "--ulog", "--out", str(out)]) == 0
     log = pyulog.ULog(str(out / "ulog" / "flight_001.ulg"))
     pos = log.get_dataset("vehicle_local_position").data
-    assert len(pos["timestamp"]) >= 90  # 50 Hz for 2 s
+    assert len(pos["timestamp"]) >= 20  # PX4's 100 ms interval for 2 s
     assert pos["z"][0] == pytest.approx(-2.0, abs=1e-3)  # the hover keyframe, NED
     ee = log.get_dataset("end_effector_state").data
     assert ee["target[1]"][0] == pytest.approx(-0.5)
