@@ -333,16 +333,24 @@ def describe_replies(sim: Sim, since: int, link: str = "api") -> str:
             "POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_GLOBAL_INT", "SCALED_PRESSURE", "SERVO_OUTPUT_RAW",
             "GPS_GLOBAL_ORIGIN", "TIMESYNC"}
     parts: list[str] = []
+    chunks: dict[int, list[str]] = {}
     for m in sim.replies(None, since, link):
         t = m.get_type()
         if t in skip or (t == "PING" and m.target_system == 0):  # the vehicle's own PING requests
             continue
+        if t == "STATUSTEXT" and m.id:  # a long text in MAVLink 2 chunks: one entry when complete
+            chunks.setdefault(m.id, []).append(m.text)
+            if len(m.text) == 50:
+                continue
+            text = "".join(chunks.pop(m.id))
+        else:
+            text = getattr(m, "text", "")
         if t == "COMMAND_ACK":
             s = f"COMMAND_ACK {RESULT_NAMES.get(m.result, m.result)}"
         elif t == "MISSION_ACK":
             s = f"MISSION_ACK {MISSION_RESULT_NAMES.get(m.type, m.type)}"
         elif t == "STATUSTEXT":
-            s = f'STATUSTEXT "{m.text}"'
+            s = f'STATUSTEXT "{text}"'
         elif t == "PARAM_ERROR":
             s = f"PARAM_ERROR {m.error}"
         elif t == "PARAM_VALUE":

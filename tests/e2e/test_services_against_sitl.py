@@ -1,0 +1,174 @@
+"""PX4's services against the real stack (`amv-sitl --lockstep-max`), with independent clients on
+the API link (UDP 14540 + I, PX4's onboard stream profile):
+
+- pymavlink: the log protocol by hand (LOG_REQUEST_LIST / LOG_REQUEST_DATA, as MAVProxy's log
+  module does it) and pymavlink's own MAVFTP client (list and read of /log);
+- MAVSDK 4.x (the C++ library behind the native binding): telemetry.set_rate_imu (HIGHRES_IMU at
+  200 Hz), log_files (entries, download), ftp (list, burst download), failure (injected once
+  SYS_FAILURE_EN is 1, UNSUPPORTED for a sensor the vehicle lacks); pymavlink checks the refusal
+  while SYS_FAILURE_EN is 0;
+- pyulog: every downloaded log is the onboard file byte for byte and reads as a ULog.
+
+One arm / disarm on the ground writes the flight log the clients fetch.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+os.environ["MAVLINK20"] = "1"
+from mavlink_dialect import register_with_mavutil  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(150)]
+register_with_mavutil()
+
+
+@pytest.fixture(scope="module")
+def stack(instance_picker, tmp_path_factory):
+    instance = instance_picker()
+    out = tmp_path_factory.mktemp("services")
+    env = dict(os.environ, XDG_STATE_HOME=str(out / "state"))
+    hold = f"{shlex.quote(sys.executable)} -c 'import time; time.sleep(140)'"
+    log = open(out / "sitl.log", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "sim.launcher", "--instance", str(instance), "--lockstep-max",
+                             "--ulog-dir", str(out / "logs"), "--run", hold], cwd=REPO, env=env, stdout=log,
+                            stderr=subprocess.STDOUT)
+    try:
+        yield {"instance": instance, "sysid": instance + 1, "logs": out / "logs", "out": out}
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        log.close()
+
+
+def _recv(conn, types, cond=lambda m: True, timeout_s: float = 10.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        m = conn.recv_match(type=types, blocking=True, timeout=0.2)
+        if m is not None and cond(m):
+            return m
+    return None
+
+
+def test_pymavlink_downloads_the_flight_log_by_log_protocol_and_ftp(stack):
+    from pymavlink.mavftp import MAVFTP
+
+    sysid = stack["sysid"]
+    conn = mavutil.mavlink_connection(f"udpin:0.0.0.0:{14540 + stack['instance']}", source_system=250,
+                                      source_component=190, dialect="aerial_manipulation")
+    M = mavutil.mavlink
+    try:
+        assert conn.wait_heartbeat(timeout=30) is not None
+        conn.target_system, conn.target_component = sysid, 1
+        # the onboard profile streams HIGHRES_IMU (PX4: 50 Hz)
+        assert _recv(conn, "HIGHRES_IMU") is not None
+        # failure injection is refused while SYS_FAILURE_EN is 0, with the reason
+        conn.mav.command_long_send(sysid, 1, M.MAV_CMD_INJECT_FAILURE, 0, M.FAILURE_UNIT_SENSOR_GPS,
+                                   M.FAILURE_TYPE_OFF, 0, 0, 0, 0, 0)
+        ack = _recv(conn, "COMMAND_ACK", lambda m: m.command == M.MAV_CMD_INJECT_FAILURE)
+        assert ack is not None and ack.result == M.MAV_RESULT_DENIED
+        assert _recv(conn, "STATUSTEXT", lambda m: "SYS_FAILURE_EN" in m.text) is not None
+        # arm and disarm once on the ground: a flight log is written
+        ok = _recv(conn, "SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 30)
+        assert ok is not None, "the vehicle never became armable"
+        for arm in (1, 0):
+            conn.mav.command_long_send(sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, arm, 0, 0, 0, 0, 0, 0)
+            ack = _recv(conn, "COMMAND_ACK", lambda m: m.command == M.MAV_CMD_COMPONENT_ARM_DISARM)
+            assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, (arm, ack)
+            time.sleep(1.0)
+        files = sorted(stack["logs"].glob("*.ulg"))
+        assert len(files) == 1
+        onboard = files[0].read_bytes()
+        # the log protocol, as MAVProxy's `log list` / `log download` use it
+        conn.mav.log_request_list_send(sysid, 1, 0, 0xFFFF)
+        entry = _recv(conn, "LOG_ENTRY")
+        assert (entry.id, entry.num_logs, entry.size) == (0, 1, len(onboard))
+        conn.mav.log_request_data_send(sysid, 1, 0, 0, 0xFFFFFFFF)
+        got = bytearray(len(onboard))
+        seen = 0
+        while seen < len(onboard):
+            d = _recv(conn, "LOG_DATA", timeout_s=5.0)
+            assert d is not None, f"LOG_DATA stopped at {seen} of {len(onboard)} bytes"
+            got[d.ofs:d.ofs + d.count] = bytes(d.data[:d.count])
+            seen += d.count
+        conn.mav.log_request_end_send(sysid, 1)
+        assert bytes(got) == onboard
+        # pymavlink's own MAVLink FTP client
+        ftp = MAVFTP(conn, sysid, 1)
+        listing = ftp.cmd_list(["/log"])
+        assert listing.error_code == 0
+        assert [(e.name, e.size_b) for e in ftp.list_result] == [(files[0].name, len(onboard))]
+        assert ftp.read(f"/log/{files[0].name}", len(onboard)) == onboard
+    finally:
+        conn.close()
+
+
+def test_mavsdk_imu_rate_log_files_ftp_and_failure_injection(stack, tmp_path):
+    pyulog = pytest.importorskip("pyulog")
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.failure import FailureAsync, FailureError, FailureResult, FailureType, FailureUnit
+    from mavsdk.asyncio.plugins.ftp import FtpAsync
+    from mavsdk.asyncio.plugins.log_files import LogFilesAsync
+    from mavsdk.asyncio.plugins.param import ParamAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    files = sorted(stack["logs"].glob("*.ulg"))
+    assert files, "run after the pymavlink test, which writes the flight log"
+    onboard = files[0].read_bytes()
+
+    async def run():
+        mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        await mavsdk.add_any_connection(f"udpin://0.0.0.0:{14540 + stack['instance']}")
+        system = await mavsdk.first_autopilot(30)
+        assert system is not None
+        telemetry = TelemetryAsync(system)
+        await telemetry.set_rate_imu(200.0)
+        stamps = []
+        async for imu in telemetry.subscribe_imu():
+            stamps.append(imu.timestamp_us)
+            if len(stamps) == 41:
+                break
+        gaps = [b - a for a, b in zip(stamps[1:], stamps[2:])]  # the first may predate the request
+        assert sum(gaps) / len(gaps) == pytest.approx(5000, rel=0.05)  # 200 Hz of the vehicle's clock
+        logs = LogFilesAsync(system)
+        entries = await logs.get_entries()
+        assert [e.size_bytes for e in entries] == [len(onboard)]
+        path = tmp_path / "downloaded.ulg"
+        async for _ in logs.download_log_file(entries[0], str(path)):
+            pass
+        ftp = FtpAsync(system)
+        listing = await ftp.list_directory("/log")
+        assert [(e.name, e.size_bytes) for e in listing.entries] == [(files[0].name, len(onboard))]
+        (tmp_path / "ftp").mkdir()
+        async for _ in ftp.download(f"/log/{files[0].name}", str(tmp_path / "ftp"), True):
+            pass
+        # as failure_injection.py: SYS_FAILURE_EN first (MAVSDK's plugin reads it when it starts)
+        await ParamAsync(system).set_param_int("SYS_FAILURE_EN", 1)
+        failure = FailureAsync(system)
+        await failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)
+        with pytest.raises(FailureError) as unsupported:
+            await failure.inject(FailureUnit.SENSOR_AIRSPEED, FailureType.OFF, 0)
+        await failure.inject(FailureUnit.SENSOR_GPS, FailureType.OK, 0)
+        return path, unsupported.value.result
+
+    path, unsupported = asyncio.run(asyncio.wait_for(run(), 100))
+    assert unsupported == FailureResult.UNSUPPORTED
+    assert path.read_bytes() == onboard
+    assert (tmp_path / "ftp" / files[0].name).read_bytes() == onboard
+    log = pyulog.ULog(str(path))
+    assert log.msg_info_dict["ver_hw"] == "SITL_MUJOCO_PELICAN_ARM"
+    assert "vehicle_status" in {d.name for d in log.data_list}
