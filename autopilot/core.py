@@ -270,6 +270,7 @@ class FlightCore:
         self.idle = False  # armed on the ground: rotors at MOT_IDLE, no flight control
         self.idle_cmd = self.params["MOT_IDLE"]
         self.sensors = SensorMonitors()
+        self._imu_monitor = self.sensors.imu
         self.time_us = 0  # the last step's sensor time
         self._build()
 
@@ -314,7 +315,7 @@ class FlightCore:
 
     # -- inputs ------------------------------------------------------------------------------
     def on_imu(self, time_us: int, accel_frd_m_s2, gyro_frd_rad_s) -> None:
-        self.sensors.imu.update(time_us, (accel_frd_m_s2, gyro_frd_rad_s))
+        self._imu_monitor.update(time_us, (accel_frd_m_s2, gyro_frd_rad_s))
         if self.state_source == "estimated":
             self.estimator.on_imu(accel_frd_m_s2, gyro_frd_rad_s)
 

@@ -65,7 +65,8 @@ class Estimator:
         self._imu_us: int | None = None  # last update with IMU samples
         self._aid_us: int | None = None  # last update that fused a position aid
         self._seen = set()  # inputs ever received: "imu", "mocap", "gps", "baro", "mag"
-        self._attitude: AttitudeEstimate | None = None
+        self._attitude: tuple | None = None  # (time_us, q, yaw, pitch, roll, omega)
+        self._health: tuple | None = None  # ((now_us, update time), EstimatorHealth) of the last call
         self._acc_sum = [0.0, 0.0, 0.0]
         self._gyro_sum = [0.0, 0.0, 0.0]
         self._n = 0
@@ -159,8 +160,9 @@ class Estimator:
             self._last_gyro = (g[0] * inv, g[1] * inv, g[2] * inv)
             s[0] = s[1] = s[2] = g[0] = g[1] = g[2] = 0.0
             self._n = 0
+            if self._imu_us is None:
+                self._seen.add("imu")
             self._imu_us = time_us
-            self._seen.add("imu")
         if not self.initialized:
             self.initialized = self._initialize()
             if self.initialized:
@@ -185,7 +187,7 @@ class Estimator:
         gy = self._last_gyro
         omega = (gy[0] - b[0], gy[1] - b[1], gy[2] - b[2])
         yaw, pitch, roll = quat_to_euler_zyx(q)
-        self._attitude = AttitudeEstimate(time_us, q, yaw, pitch, roll, omega)
+        self._attitude = (time_us, q, yaw, pitch, roll, omega)
         if not self.initialized:
             return None
         fa = self._last_accel
@@ -225,17 +227,23 @@ class Estimator:
         att.correct(err, var)
 
     def _fuse_position(self, name: str, z, r_var: float) -> None:
-        innov = [ax.position_innovation(zi, r_var) for ax, zi in zip(self.axes, z)]
-        self._sources[name] = (self._time_us, tuple(i[0] for i in innov), tuple(i[1] for i in innov), True)
-        for ax, (y, s) in zip(self.axes, innov):
-            ax.apply_position(y, s)
+        x, y, zz = self.axes
+        (yx, sx), (yy, sy), (yz, sz) = (x.position_innovation(z[0], r_var), y.position_innovation(z[1], r_var),
+                                        zz.position_innovation(z[2], r_var))
+        self._sources[name] = (self._time_us, (yx, yy, yz), (sx, sy, sz), True)
+        x.apply_position(yx, sx)
+        y.apply_position(yy, sy)
+        zz.apply_position(yz, sz)
         self._aid_us = self._time_us
 
     def _fuse_velocity(self, name: str, z, r_var: float) -> None:
-        innov = [ax.velocity_innovation(zi, r_var) for ax, zi in zip(self.axes, z)]
-        self._sources[name] = (self._time_us, tuple(i[0] for i in innov), tuple(i[1] for i in innov), True)
-        for ax, (y, s) in zip(self.axes, innov):
-            ax.apply_velocity(y, s)
+        x, y, zz = self.axes
+        (yx, sx), (yy, sy), (yz, sz) = (x.velocity_innovation(z[0], r_var), y.velocity_innovation(z[1], r_var),
+                                        zz.velocity_innovation(z[2], r_var))
+        self._sources[name] = (self._time_us, (yx, yy, yz), (sx, sy, sz), True)
+        x.apply_velocity(yx, sx)
+        y.apply_velocity(yy, sy)
+        zz.apply_velocity(yz, sz)
 
     def _fuse_height(self, name: str, z: float, r_var: float) -> None:
         ax = self.axes[2]
@@ -246,9 +254,18 @@ class Estimator:
     # -- what the estimator knows ------------------------------------------------------------
     def attitude(self) -> AttitudeEstimate | None:
         """The latest attitude, once aligned (also while there is no position estimate)."""
-        return self._attitude
+        a = self._attitude
+        return AttitudeEstimate(*a) if a is not None else None
 
     def health(self, now_us: int) -> EstimatorHealth:
+        key = (now_us, self._time_us)
+        if self._health is not None and self._health[0] == key:  # several readers in one poll
+            return self._health[1]
+        h = self._compute_health(now_us)
+        self._health = (key, h)
+        return h
+
+    def _compute_health(self, now_us: int) -> EstimatorHealth:
         aided = self._aid_us is not None and now_us - self._aid_us <= NO_AID_TIMEOUT_US
         imu_fresh = self._imu_us is not None and now_us - self._imu_us <= 100_000
         pos_valid = self.initialized and aided

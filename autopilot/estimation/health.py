@@ -48,7 +48,7 @@ MISSING_MAG = "no magnetometer (HIL_SENSOR mag) received: GPS aiding needs it"
 class SensorMonitor:
     """One input stream: arrival times, last value, and the timeout / stale / finite checks."""
 
-    __slots__ = ("name", "timeout_us", "check_stale", "time_us", "prev_us", "value", "samples", "equal", "nonfinite")
+    __slots__ = ("name", "timeout_us", "check_stale", "time_us", "prev_us", "value", "samples", "equal")
 
     def __init__(self, name: str, check_stale: bool = False):
         self.name = name
@@ -59,7 +59,6 @@ class SensorMonitor:
         self.value: tuple | None = None
         self.samples = 0
         self.equal = 0
-        self.nonfinite = False
 
     def update(self, time_us: int, value: tuple) -> None:
         if self.check_stale:

@@ -46,6 +46,7 @@ MAX_POLL_INTERVAL_US = 10_000  # the ground links are serviced at least every 10
 # Commands PX4 accepts when sent to every system (evaluate_target_ok): capability requests only.
 BROADCAST_COMMANDS = (M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, M.MAV_CMD_REQUEST_PROTOCOL_VERSION)
 GCS_TYPES = (M.MAV_TYPE_GCS,)
+STATUSTEXT = M.MAVLink_statustext_message
 LOG_MESSAGES = frozenset((M.MAVLINK_MSG_ID_LOG_REQUEST_LIST, M.MAVLINK_MSG_ID_LOG_REQUEST_DATA,
                           M.MAVLINK_MSG_ID_LOG_ERASE, M.MAVLINK_MSG_ID_LOG_REQUEST_END))
 # SET_POSITION_TARGET type_mask bits
@@ -439,13 +440,13 @@ class GroundLinks:
                 pack = link.codec.pack
                 frames = []
                 for m in msgs:
-                    if m.get_msgId() == M.MAVLINK_MSG_ID_STATUSTEXT:
+                    if m.__class__ is STATUSTEXT:
                         texts[id(m)] = m
-                    if len(getattr(m, "full_text", "")) > 50:
-                        self._text_id = self._text_id % 65535 + 1
-                        frames.extend(pack(c) for c in _chunks(m, self._text_id))
-                    else:
-                        frames.append(pack(m))
+                        if len(getattr(m, "full_text", "")) > 50:
+                            self._text_id = self._text_id % 65535 + 1
+                            frames.extend(pack(c) for c in _chunks(m, self._text_id))
+                            continue
+                    frames.append(pack(m))
                 out[link] = b"".join(frames)
         self._broadcast = []
         if self.on_statustext is not None:

@@ -25,6 +25,7 @@ Commands, answered as PX4's mavlink_receiver does, for the link they came on:
 
 from __future__ import annotations
 
+import heapq
 import math
 from typing import Callable
 
@@ -134,6 +135,8 @@ class LinkStreams:
         self.intervals_us: dict[int, int] = dict(self.defaults)
         self.next_due_us: dict[int, int] = {}
         self.last_sample: dict[int, object] = {}  # unlimited streams: stamp of the last sample sent
+        self._heap: list[tuple[int, int]] | None = None  # (due us, id) of the interval streams
+        self._unlimited: list[int] = []
 
     def set_interval(self, msg_id: int, interval_us: float) -> None:
         if interval_us < 0:
@@ -146,6 +149,7 @@ class LinkStreams:
         else:
             self.intervals_us[msg_id] = max(MIN_INTERVAL_US, int(interval_us))
         self.next_due_us.pop(msg_id, None)
+        self._heap = None
 
     def interval(self, msg_id: int) -> int:
         """MESSAGE_INTERVAL.interval_us: the interval, -1 stopped (PX4 reports 0 for unknown ids)."""
@@ -156,17 +160,22 @@ class LinkStreams:
 
     def due(self, now_us: int) -> list[int]:
         """The streams to send now. A stream keeps its mean interval (due + interval), resyncs
-        after a gap; unlimited streams are offered at every poll (the sender skips old samples)."""
-        out = []
-        nd = self.next_due_us
-        for mid, iv in self.intervals_us.items():
-            if iv < 0:
-                out.append(mid)
-                continue
-            due = nd.get(mid)
-            if due is None or now_us >= due:
-                nd[mid] = (now_us if due is None or now_us - due > iv else due) + iv
-                out.append(mid)
+        after a gap; unlimited streams are offered at every poll (the sender skips old samples).
+        A heap of due times keeps a poll with little due cheap."""
+        if self._heap is None:
+            nd = self.next_due_us
+            self._unlimited = [m for m, iv in self.intervals_us.items() if iv < 0]
+            self._heap = [(nd.get(m, now_us), m) for m, iv in self.intervals_us.items() if iv > 0]
+            heapq.heapify(self._heap)
+        out = list(self._unlimited)
+        h = self._heap
+        while h and h[0][0] <= now_us:
+            due, mid = h[0]
+            iv = self.intervals_us[mid]
+            nxt = (now_us if now_us - due > iv else due) + iv
+            self.next_due_us[mid] = nxt
+            heapq.heapreplace(h, (nxt, mid))
+            out.append(mid)
         return out
 
     def shortest_interval_us(self) -> int:
