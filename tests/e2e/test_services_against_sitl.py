@@ -3,10 +3,10 @@ the API link (UDP 14540 + I, PX4's onboard stream profile):
 
 - pymavlink: the log protocol by hand (LOG_REQUEST_LIST / LOG_REQUEST_DATA, as MAVProxy's log
   module does it) and pymavlink's own MAVFTP client (list and read of /log);
-- MAVSDK 4.x (the C++ library behind the native binding): telemetry.set_rate_imu (HIGHRES_IMU at
-  200 Hz), log_files (entries, download), ftp (list, burst download), failure (injected once
-  SYS_FAILURE_EN is 1, UNSUPPORTED for a sensor the vehicle lacks); pymavlink checks the refusal
-  while SYS_FAILURE_EN is 0;
+- MAVSDK 4.x (the C++ library behind the native binding, in its own process:
+  services_mavsdk_driver.py): telemetry.set_rate_imu (HIGHRES_IMU at 200 Hz), log_files (entries,
+  download), ftp (list, burst download), failure (injected once SYS_FAILURE_EN is 1, UNSUPPORTED
+  for a sensor the vehicle lacks); pymavlink checks the refusal while SYS_FAILURE_EN is 0;
 - pyulog: every downloaded log is the onboard file byte for byte and reads as a ULog.
 
 One arm / disarm on the ground writes the flight log the clients fetch.
@@ -14,7 +14,7 @@ One arm / disarm on the ground writes the flight log the clients fetch.
 
 from __future__ import annotations
 
-import asyncio
+import json
 import os
 import shlex
 import subprocess
@@ -119,56 +119,22 @@ def test_pymavlink_downloads_the_flight_log_by_log_protocol_and_ftp(stack):
 
 def test_mavsdk_imu_rate_log_files_ftp_and_failure_injection(stack, tmp_path):
     pyulog = pytest.importorskip("pyulog")
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-    from mavsdk.asyncio.plugins.failure import FailureAsync, FailureError, FailureResult, FailureType, FailureUnit
-    from mavsdk.asyncio.plugins.ftp import FtpAsync
-    from mavsdk.asyncio.plugins.log_files import LogFilesAsync
-    from mavsdk.asyncio.plugins.param import ParamAsync
-    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-
     files = sorted(stack["logs"].glob("*.ulg"))
     assert files, "run after the pymavlink test, which writes the flight log"
     onboard = files[0].read_bytes()
-
-    async def run():
-        mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        await mavsdk.add_any_connection(f"udpin://0.0.0.0:{14540 + stack['instance']}")
-        system = await mavsdk.first_autopilot(30)
-        assert system is not None
-        telemetry = TelemetryAsync(system)
-        await telemetry.set_rate_imu(200.0)
-        stamps = []
-        async for imu in telemetry.subscribe_imu():
-            stamps.append(imu.timestamp_us)
-            if len(stamps) == 41:
-                break
-        gaps = [b - a for a, b in zip(stamps[1:], stamps[2:])]  # the first may predate the request
-        assert sum(gaps) / len(gaps) == pytest.approx(5000, rel=0.05)  # 200 Hz of the vehicle's clock
-        logs = LogFilesAsync(system)
-        entries = await logs.get_entries()
-        assert [e.size_bytes for e in entries] == [len(onboard)]
-        path = tmp_path / "downloaded.ulg"
-        async for _ in logs.download_log_file(entries[0], str(path)):
-            pass
-        ftp = FtpAsync(system)
-        listing = await ftp.list_directory("/log")
-        assert [(e.name, e.size_bytes) for e in listing.entries] == [(files[0].name, len(onboard))]
-        (tmp_path / "ftp").mkdir()
-        async for _ in ftp.download(f"/log/{files[0].name}", str(tmp_path / "ftp"), True):
-            pass
-        # as failure_injection.py: SYS_FAILURE_EN first (MAVSDK's plugin reads it when it starts)
-        await ParamAsync(system).set_param_int("SYS_FAILURE_EN", 1)
-        failure = FailureAsync(system)
-        await failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)
-        with pytest.raises(FailureError) as unsupported:
-            await failure.inject(FailureUnit.SENSOR_AIRSPEED, FailureType.OFF, 0)
-        await failure.inject(FailureUnit.SENSOR_GPS, FailureType.OK, 0)
-        return path, unsupported.value.result
-
-    path, unsupported = asyncio.run(asyncio.wait_for(run(), 100))
-    assert unsupported == FailureResult.UNSUPPORTED
-    assert path.read_bytes() == onboard
+    p = subprocess.run([sys.executable, str(REPO / "tests" / "e2e" / "services_mavsdk_driver.py"),
+                        str(14540 + stack["instance"]), str(tmp_path), files[0].name],
+                       cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-3000:]
+    res = json.loads((tmp_path / "mavsdk.json").read_text())
+    stamps = res["imu_timestamps_us"]
+    gaps = [b - a for a, b in zip(stamps[1:], stamps[2:])]  # the first may predate the request
+    assert sum(gaps) / len(gaps) == pytest.approx(5000, rel=0.05)  # 200 Hz of the vehicle's clock
+    assert res["log_entries"] == [[0, len(onboard)]]
+    assert res["ftp_listing"] == [[files[0].name, len(onboard)]]
+    assert res["airspeed"] == "UNSUPPORTED" and res["gps_off_ok"]
+    assert (tmp_path / "log_files.ulg").read_bytes() == onboard
     assert (tmp_path / "ftp" / files[0].name).read_bytes() == onboard
-    log = pyulog.ULog(str(path))
+    log = pyulog.ULog(str(tmp_path / "log_files.ulg"))
     assert log.msg_info_dict["ver_hw"] == "SITL_MUJOCO_PELICAN_ARM"
     assert "vehicle_status" in {d.name for d in log.data_list}
