@@ -415,7 +415,8 @@ class FlightLogger:
               0, 0, 1, 0, *cells, 0.0, False, False, 0, 0 if pct > 15 else 1, 0)
 
     def _actuator_motors(self, w, t, out):
-        w.log("actuator_motors", t, out.time_us, 0, *(u if out.armed else NAN for u in out.rotor_cmd), *([NAN] * 8))
+        armed = self.core.armed
+        w.log("actuator_motors", t, t, 0, *(u if armed else NAN for u in out.rotor_cmd), *([NAN] * 8))
 
     def _actuator_outputs(self, w, t, out):
         c = self.controls()
