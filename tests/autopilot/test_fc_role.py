@@ -30,13 +30,13 @@ def test_ee_services_only_in_the_onboard_role(role):
     ack = [m for m in replies(v, link, ee) if m.get_type() == "COMMAND_ACK"][0]
     if role == "fc":
         assert ack.result == M.MAV_RESULT_UNSUPPORTED, "a flight controller does not know the dialect's command"
-        assert M.MAVLINK_MSG_ID_END_EFFECTOR_STATE not in link.intervals_us
-        assert M.MAVLINK_MSG_ID_ARM_JOINT_STATE not in link.intervals_us
+        assert M.MAVLINK_MSG_ID_END_EFFECTOR_STATE not in link.streams.intervals_us
+        assert M.MAVLINK_MSG_ID_ARM_JOINT_STATE not in link.streams.intervals_us
         assert not v.ee_services
         assert M.MAV_CMD_NAV_END_EFFECTOR_WAYPOINT not in v.navigator.supported
     else:
         assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED  # known, refused on the ground
-        assert M.MAVLINK_MSG_ID_END_EFFECTOR_STATE in link.intervals_us
+        assert M.MAVLINK_MSG_ID_END_EFFECTOR_STATE in link.streams.intervals_us
     target = M.MAVLink_set_end_effector_position_target_message(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0, 0.5, 0, -1.5, 0, 0,
                                                                 0, 0)
     replies(v, link, target)

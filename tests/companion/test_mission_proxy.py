@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from conftest import framed
+from framing import framed
 from fake_fc import MISSION, OFFBOARD
 from mavlink_dialect import mavlink as M
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from conftest import framed
+from framing import framed
 from mavlink_dialect import mavlink as M
 
 from companion.router import LOCAL, Router
