@@ -41,14 +41,14 @@ class Scheduler:
             due = lp.next_due_us
             if due is not None and now_us < due:
                 continue
+            period = lp.period_us
             last = lp.last_run_us
-            dt_s = lp.period_us * 1e-6 if last is None else (now_us - last) * 1e-6
-            lp.fn(now_us, dt_s)
+            lp.fn(now_us, period * 1e-6 if last is None else (now_us - last) * 1e-6)
             lp.last_run_us = now_us
             lp.runs += 1
-            nxt = (now_us if due is None else due) + lp.period_us
+            nxt = (now_us if due is None else due) + period
             # Tolerate up to half a sensor step of jitter; resync after a gap.
-            lp.next_due_us = nxt if nxt > now_us else now_us + lp.period_us
+            lp.next_due_us = nxt if nxt > now_us else now_us + period
 
     def reset(self) -> None:
         for lp in self.loops:

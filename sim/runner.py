@@ -38,6 +38,7 @@ def f32(values) -> tuple[float, ...]:
 
 
 _F32 = {n: struct.Struct(f"<{n}f") for n in range(1, 5)}
+_F32_4, _F32_6, _F32_TRUTH = struct.Struct("<4f"), struct.Struct("<6f"), struct.Struct("<20f")
 
 
 @dataclass
@@ -108,31 +109,36 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
     bus = core.bus
     progress_every = max(1, n_ticks // 100)
     t_wall = time.perf_counter()
+    truth_only = cfg.state == "truth"  # the core reads no sensor: the plant skips its sensor models
     for k in range(n_ticks + 1):
         t_us = k * step_us
         while next_event < len(events) and events[next_event].time_s * 1e6 <= t_us:
             core.set_ee_target(events[next_event].target)
             next_event += 1
-        s = plant.sample()
-        tr = s.truth
-        imu = s.imu
-        core.on_imu(t_us, f32(imu.accel_frd_m_s2), f32(imu.gyro_frd_rad_s))
-        if s.mag is not None:
-            core.on_mag(t_us, f32(s.mag.mag_frd_gauss))
-        if s.baro is not None:
-            core.on_baro(t_us, f32((s.baro.pressure_hpa,))[0])
-        if s.gps is not None:
-            g = s.gps
-            core.on_gps(t_us, round(g.lat_deg * 1e7) * 1e-7, round(g.lon_deg * 1e7) * 1e-7,
-                        round(g.alt_msl_m * 1000) * 1e-3, tuple(round(x * 100) * 0.01 for x in g.vel_ned_m_s))
-        if s.mocap is not None:
-            core.on_mocap(t_us, f32(s.mocap.pos_ned_m), f32(s.mocap.q_wxyz))
-        if cfg.state == "truth":
-            core.on_joints(t_us, f32(tr.q_rad), f32(tr.qdot_rad_s))
-            core.on_truth(t_us, f32(tr.pos_ned_m), f32(tr.vel_ned_m_s), f32(tr.accel_ned_m_s2), f32(tr.q_wxyz),
-                          f32(tr.omega_frd_rad_s))
-        elif s.joints is not None:
-            core.on_joints(t_us, f32(s.joints.q_rad), f32(s.joints.qdot_rad_s))
+        if truth_only:
+            tr = plant.sample_truth()
+            v = _F32_TRUTH.unpack(_F32_TRUTH.pack(*tr.q_rad, *tr.qdot_rad_s, *tr.pos_ned_m, *tr.vel_ned_m_s,
+                                                  *tr.accel_ned_m_s2, *tr.q_wxyz, *tr.omega_frd_rad_s))
+            core.on_joints(t_us, v[0:2], v[2:4])
+            core.on_truth(t_us, v[4:7], v[7:10], v[10:13], v[13:17], v[17:20])
+        else:
+            s = plant.sample()
+            tr = s.truth
+            imu = _F32_6.unpack(_F32_6.pack(*s.imu.accel_frd_m_s2, *s.imu.gyro_frd_rad_s))
+            core.on_imu(t_us, imu[0:3], imu[3:6])
+            if s.mag is not None:
+                core.on_mag(t_us, f32(s.mag.mag_frd_gauss))
+            if s.baro is not None:
+                core.on_baro(t_us, f32((s.baro.pressure_hpa,))[0])
+            if s.gps is not None:
+                g = s.gps
+                core.on_gps(t_us, round(g.lat_deg * 1e7) * 1e-7, round(g.lon_deg * 1e7) * 1e-7,
+                            round(g.alt_msl_m * 1000) * 1e-3, tuple(round(x * 100) * 0.01 for x in g.vel_ned_m_s))
+            if s.mocap is not None:
+                core.on_mocap(t_us, f32(s.mocap.pos_ned_m), f32(s.mocap.q_wxyz))
+            if s.joints is not None:
+                j = _F32_4.unpack(_F32_4.pack(*s.joints.q_rad, *s.joints.qdot_rad_s))
+                core.on_joints(t_us, j[0:2], j[2:4])
         out = core.step(t_us)
         if flight_log is not None:
             flight_log.after_step(t_us, out)
@@ -151,7 +157,9 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
                 progress(t_us * 1e-6)
         if k == n_ticks:
             break
-        plant.apply(f32(out.rotor_cmd), [x * servo_max for x in f32([t / tau_max for t in out.joint_tau_nm])])
+        rc, jt = out.rotor_cmd, out.joint_tau_nm
+        u = _F32_6.unpack(_F32_6.pack(rc[0], rc[1], rc[2], rc[3], jt[0] / tau_max, jt[1] / tau_max))
+        plant.apply(u[0:4], (u[4] * servo_max, u[5] * servo_max))
         plant.advance()
     wall = time.perf_counter() - t_wall
     if flight_log is not None:

@@ -129,6 +129,7 @@ class Plant:
         self.sensors = SensorSuite(self.sensor_config, self.seed)
         self._tick = 0
         mujoco.mj_forward(m, d)
+        self._forwarded = False  # keyframe state, not yet a sample
 
     @property
     def time_us(self) -> int:
@@ -162,19 +163,27 @@ class Plant:
     # -- lockstep cycle -------------------------------------------------------------------------
     def apply(self, rotor_cmd, servo_torque_nm) -> None:
         """Hold these commands until the next sample. NaN or out-of-range values are clamped."""
-        ctrl = self.data.ctrl
         lim = self.servo_torque_max_nm
-        for i in range(4):
-            u = rotor_cmd[i]
-            ctrl[i] = 0.0 if not (u > 0.0) else (1.0 if u > 1.0 else u)
-        for i in range(2):
-            t = servo_torque_nm[i]
-            ctrl[4 + i] = 0.0 if t != t else (lim if t > lim else (-lim if t < -lim else t))
+        u0, u1, u2, u3 = rotor_cmd[0], rotor_cmd[1], rotor_cmd[2], rotor_cmd[3]
+        t0, t1 = servo_torque_nm[0], servo_torque_nm[1]
+        self.data.ctrl[:6] = (
+            0.0 if not (u0 > 0.0) else (1.0 if u0 > 1.0 else u0), 0.0 if not (u1 > 0.0) else (1.0 if u1 > 1.0 else u1),
+            0.0 if not (u2 > 0.0) else (1.0 if u2 > 1.0 else u2), 0.0 if not (u3 > 0.0) else (1.0 if u3 > 1.0 else u3),
+            0.0 if t0 != t0 else (lim if t0 > lim else (-lim if t0 < -lim else t0)),
+            0.0 if t1 != t1 else (lim if t1 > lim else (-lim if t1 < -lim else t1)))
 
     def advance(self) -> None:
+        """Integrate one sensor step. Right after a sample (mj_forward at this state) the first
+        physics step needs only its second half (mj_step2: actuation with the new commands,
+        acceleration, integration): the position and velocity stages would repeat the sample's."""
         m, d = self.model, self.data
-        for _ in range(self.substeps):
+        n = self.substeps
+        if self._forwarded:
+            mujoco.mj_step2(m, d)
+            n -= 1
+        for _ in range(n):
             mujoco.mj_step(m, d)
+        self._forwarded = False
         self._tick += 1
 
     def truth(self) -> Truth:
@@ -192,21 +201,23 @@ class Plant:
         ay = 2 * (qx * qy + qw * qz) * fx + (1 - 2 * (qx * qx + qz * qz)) * fy + 2 * (qy * qz - qw * qx) * fz
         az = 2 * (qx * qz - qw * qy) * fx + 2 * (qy * qz + qw * qx) * fy + (1 - 2 * (qx * qx + qy * qy)) * fz - self._g
         p, v, ep, eq = self._a_pos, self._a_vel, self._a_eepos, self._a_eequat
-        return Truth(
-            pos_ned_m=vec_world_to_ned(sd[p : p + 3]),
-            vel_ned_m_s=vec_world_to_ned(sd[v : v + 3]),
-            q_wxyz=quat_world_flu_to_ned_frd((qw, qx, qy, qz)),
-            omega_frd_rad_s=vec_world_to_ned(sd[g : g + 3]),
-            accel_ned_m_s2=vec_world_to_ned((ax, ay, az)),
-            ee_pos_ned_m=vec_world_to_ned(sd[ep : ep + 3]),
-            ee_q_wxyz=quat_world_flu_to_ned_frd(sd[eq : eq + 4]),
-            q_rad=(sd[self._a_q[0]], sd[self._a_q[1]]),
-            qdot_rad_s=(sd[self._a_qd[0]], sd[self._a_qd[1]]),
-        )
+        (j1, j2), (jd1, jd2) = self._a_q, self._a_qd
+        return Truth(vec_world_to_ned(sd[p : p + 3]), vec_world_to_ned(sd[v : v + 3]),
+                     quat_world_flu_to_ned_frd((qw, qx, qy, qz)), vec_world_to_ned(sd[g : g + 3]),
+                     vec_world_to_ned((ax, ay, az)), vec_world_to_ned(sd[ep : ep + 3]),
+                     quat_world_flu_to_ned_frd(sd[eq : eq + 4]), (sd[j1], sd[j2]), (sd[jd1], sd[jd2]))
+
+    def sample_truth(self) -> Truth:
+        """Ground truth at the current time without the sensor models (and without drawing from
+        their random streams): for a flight stack that takes the truth as its state."""
+        mujoco.mj_forward(self.model, self.data)
+        self._forwarded = True
+        return self._truth(self.data.sensordata.tolist())
 
     def sample(self) -> PlantSample:
         """Sensor readings at the current time; slower sensors report on their own ticks."""
         mujoco.mj_forward(self.model, self.data)
+        self._forwarded = True
         sd = self.data.sensordata.tolist()
         truth = self._truth(sd)
         s = self.sensors
@@ -236,6 +247,7 @@ class Plant:
         m.body_mass[link] = total
         m.body_ipos[link] = (ipos0 * mass0 + np.array([ee_x, 0.0, 0.0]) * mass_kg) / total
         mujoco.mj_setConst(m, self.data)
+        self._forwarded = False
         self.total_mass_kg = float(m.body_subtreemass[m.body("pelican").id])
 
     def set_wind_force(self, force_ned_n) -> None:

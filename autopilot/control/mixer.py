@@ -44,10 +44,11 @@ def effectiveness_quad_x(arm_m: float, km_m: float) -> np.ndarray:
     return B
 
 
-def _fit(base: list[float], delta: list[float], f_max: float) -> float:
-    """Largest s in [0, 1] with 0 <= base + s delta <= f_max for every rotor."""
+def _fit4(b0: float, b1: float, b2: float, b3: float, d0: float, d1: float, d2: float, d3: float,
+          f_max: float) -> float:
+    """Largest s in [0, 1] with 0 <= b_i + s d_i <= f_max for the four rotors."""
     s = 1.0
-    for b, d in zip(base, delta):
+    for b, d in ((b0, d0), (b1, d1), (b2, d2), (b3, d3)):
         if d > 0.0:
             room = (f_max - b) / d
         elif d < 0.0:
@@ -69,18 +70,20 @@ class Mixer:
 
     def allocate(self, thrust_n: float, tau_x: float, tau_y: float, tau_z: float) -> Allocation:
         f_max = self.f_max
-        cT, cx, cy, cz = self._cols
+        (t0, t1, t2, t3), (x0, x1, x2, x3), (y0, y1, y2, y3), (z0, z1, z2, z3) = self._cols
         t_max = 4.0 * f_max
         thrust_sat = not (0.0 <= thrust_n <= t_max)
         thrust = 0.0 if not (thrust_n > 0.0) else (t_max if thrust_n > t_max else thrust_n)
         if not (math.isfinite(tau_x) and math.isfinite(tau_y) and math.isfinite(tau_z)):
             tau_x = tau_y = tau_z = 0.0
-        base = [thrust * c for c in cT]
-        rp = [tau_x * a + tau_y * b for a, b in zip(cx, cy)]
-        s_rp = _fit(base, rp, f_max)
-        base = [b + s_rp * d for b, d in zip(base, rp)]
-        yaw = [tau_z * c for c in cz]
-        s_yaw = _fit(base, yaw, f_max)
+        b0, b1, b2, b3 = thrust * t0, thrust * t1, thrust * t2, thrust * t3
+        r0, r1, r2, r3 = tau_x * x0 + tau_y * y0, tau_x * x1 + tau_y * y1, tau_x * x2 + tau_y * y2, tau_x * x3 + tau_y * y3
+        s_rp = _fit4(b0, b1, b2, b3, r0, r1, r2, r3, f_max)
+        b0, b1, b2, b3 = b0 + s_rp * r0, b1 + s_rp * r1, b2 + s_rp * r2, b3 + s_rp * r3
+        w0, w1, w2, w3 = tau_z * z0, tau_z * z1, tau_z * z2, tau_z * z3
+        s_yaw = _fit4(b0, b1, b2, b3, w0, w1, w2, w3, f_max)
         inv = 1.0 / f_max
-        u = [min(max((b + s_yaw * d) * inv, 0.0), 1.0) for b, d in zip(base, yaw)]
-        return Allocation((u[0], u[1], u[2], u[3]), thrust_sat, s_rp, s_yaw)
+        u0, u1, u2, u3 = (b0 + s_yaw * w0) * inv, (b1 + s_yaw * w1) * inv, (b2 + s_yaw * w2) * inv, (b3 + s_yaw * w3) * inv
+        return Allocation((0.0 if u0 < 0.0 else (1.0 if u0 > 1.0 else u0), 0.0 if u1 < 0.0 else (1.0 if u1 > 1.0 else u1),
+                           0.0 if u2 < 0.0 else (1.0 if u2 > 1.0 else u2), 0.0 if u3 < 0.0 else (1.0 if u3 > 1.0 else u3)),
+                          thrust_sat, s_rp, s_yaw)

@@ -15,6 +15,7 @@ import math
 import numpy as np
 import pytest
 
+import autopilot.control.clik as clik_module
 from autopilot.control.clik import Clik, ee_state, pinv_tol
 from autopilot.kinematics import ArmGeometry, T_euler, clik_jacobians
 from autopilot.params import ParamStore
@@ -234,3 +235,55 @@ def test_position_part_of_target_still_converges_with_joints_at_limits():
         out = clik.update(p0 + np.array([0.1, 0.0, 0.2]), (0.0, -1.0, 0.0), ZERO6, (0.0, 0.0), (0.0, 0.0), DT)
     # Then the EE reference reaches the target position (the quadrotor carries it); pitch cannot
     assert np.linalg.norm(out.error[:3]) < 1e-3
+
+
+# -- the scalar solve is the SVD pseudo-inverse ----------------------------------------------------
+
+
+def _svd_reference(clik: Clik, args) -> tuple[float, ...]:
+    """gamma_dot of the same update by the SVD pseudo-inverse (the rank-safe definition)."""
+    twin = Clik(GEOM, float(clik.K[0]), float(clik.K[3]), clik.rtol, clik.q_min, clik.q_max)
+    twin.reset(clik.gamma_r)
+    old = clik_module._SCALAR_MIN_RTOL
+    clik_module._SCALAR_MIN_RTOL = math.inf  # every tolerance is "too small": the SVD path
+    try:
+        out = twin.update(*args)
+    finally:
+        clik_module._SCALAR_MIN_RTOL = old
+    assert twin.svd_solves == 1
+    return out.gamma_dot_r
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_scalar_solve_equals_the_svd_pseudo_inverse_including_locked_joints(seed):
+    """The structured solve gives J_gamma^+ v to 1e-12 on random states, with and without joints on
+    their limits (one or both locked), so the trajectory is the pseudo-inverse's."""
+    rng = np.random.default_rng(seed)
+    worst, locked_cases = 0.0, 0
+    for _ in range(200):
+        lim = 0.3
+        g0 = np.concatenate([rng.uniform(-1, 1, 3), [rng.uniform(-3, 3)], rng.uniform(-lim, lim, 2)])
+        for i in (4, 5):
+            if rng.random() < 0.4:
+                g0[i] = rng.choice([-lim, lim])
+        clik = paper_clik(gamma0=g0, q_lim=(-lim, lim))
+        args = (rng.uniform(-1, 1, 3), (rng.uniform(-3, 3), rng.uniform(-1, 1), 0.0), rng.uniform(-1, 1, 6),
+                tuple(rng.uniform(-0.5, 0.5, 2)), tuple(rng.uniform(-1, 1, 2)), DT)
+        ref = _svd_reference(clik, args)
+        out = clik.update(*args)
+        assert clik.svd_solves == 0
+        locked_cases += any(abs(g0[i]) == lim and out.gamma_dot_r[i] == 0.0 for i in (4, 5))
+        worst = max(worst, float(np.max(np.abs(np.array(out.gamma_dot_r) - np.array(ref)))))
+    assert worst < 1e-12
+    assert locked_cases > 10  # the lock branches were exercised
+
+
+def test_near_the_rank_drop_the_svd_path_takes_over():
+    """Rolled to 90 deg the EE pitch axis is vertical (parallel to the yaw axis): the scalar solve
+    hands over to the SVD pseudo-inverse, and the rates stay finite and small."""
+    clik = paper_clik()
+    sigma = (0.0, math.pi / 2 - 1e-5)
+    p0, ypr0 = ee_state(GAMMA0, *sigma, GEOM)
+    out = clik.update(p0 + np.array([0.05, 0.0, 0.0]), (ypr0[0] + 0.1, ypr0[1], 0.0), ZERO6, sigma, (0.0, 0.0), DT)
+    assert clik.svd_solves == 1
+    assert all(math.isfinite(v) for v in out.gamma_dot_r) and max(map(abs, out.gamma_dot_r)) < 10.0
