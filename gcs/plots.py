@@ -27,17 +27,26 @@ import csv
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
+from sitl.frames import vec_ned_to_world
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
-from sitl.frames import vec_ned_to_world  # noqa: E402
+
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend, imported on first use: reading and writing records
+    (and every run with --no-figures) never pays matplotlib's start-up (about 0.3 s)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 __all__ = [
     "FIGURE_FILES",
@@ -410,14 +419,14 @@ def _save(fig: Figure, path: Path) -> Path:
     try:
         fig.savefig(path, dpi=DPI)
     finally:
-        plt.close(fig)
+        _pyplot().close(fig)
     return path
 
 
 def _write_figure(
     spec: _FigureSpec, time_s: np.ndarray, out_dir: Path, title: str | None
 ) -> Path:
-    fig, axes = plt.subplots(
+    fig, axes = _pyplot().subplots(
         len(spec.panels), 1, sharex=True, squeeze=False, figsize=spec.figsize_in
     )
     _fixed_margins(fig, top_in=0.75 if title else 0.4, hspace_in=0.15)
@@ -429,7 +438,7 @@ def _write_figure(
         if title:
             fig.suptitle(title)
     except BaseException:
-        plt.close(fig)
+        _pyplot().close(fig)
         raise
     return _save(fig, out_dir / spec.filename)
 
@@ -479,7 +488,7 @@ def _write_overview(
     out_dir: Path,
     title: str | None,
 ) -> Path:
-    fig, axes = plt.subplots(3, 3, figsize=OVERVIEW_FIGSIZE_IN)
+    fig, axes = _pyplot().subplots(3, 3, figsize=OVERVIEW_FIGSIZE_IN)
     _fixed_margins(fig, top_in=0.8, hspace_in=0.75, wspace_in=0.95)
     try:
         cells = list(axes.flat)
@@ -497,7 +506,7 @@ def _write_overview(
                 ax.set_xlabel("time [s]")
         fig.suptitle(title or "Flight overview (paper frame: x north, y west, z up)")
     except BaseException:
-        plt.close(fig)
+        _pyplot().close(fig)
         raise
     return _save(fig, out_dir / OVERVIEW_FILE)
 
