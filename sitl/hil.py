@@ -9,6 +9,8 @@ when HIL_SENSOR, the clock, arrives):
   ODOMETRY (motion capture, 100 Hz; MAV_ESTIMATOR_TYPE_MOCAP, NED / body FRD)
   HIL_GPS (10 Hz; degE7, mm AMSL, cm/s NED, eph/epv as accuracy in cm as PX4 reads them)
   ARM_JOINT_STATE (dialect, encoder readings)
+  (each of these three can be turned off by SET_MESSAGE_INTERVAL -1 and on again by 0, the
+  sensor's own rate: a flight stack that takes the ground truth as its state needs none of them)
   HIL_STATE_QUATERNION / SIM_GROUND_TRUTH (only at the intervals a SET_MESSAGE_INTERVAL asked for)
   HIL_SENSOR (id 0, time_usec = the clock; `fields_updated` sets whole groups: accel and gyro
   every step, mag when sampled, baro as bits 9 + 11 + 12 together)
@@ -25,6 +27,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from mavlink_dialect import Codec, mavlink
+from mavlink_dialect.simframes import SimFrames
 
 from sitl.plant import PlantSample
 from sitl.sensors import ned_to_lat_lon
@@ -43,7 +46,15 @@ FIELDS_MAG = 0b111 << 6
 FIELDS_BARO = (1 << 9) | (1 << 11) | (1 << 12)  # abs pressure, pressure alt, temperature
 
 G_M_S2 = 9.80665
-_NAN4 = [math.nan] * 4
+_NAN4 = (math.nan,) * 4
+_ID_ODOMETRY, _ID_GPS, _ID_JOINTS = (mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_HIL_GPS,
+                                     mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE)
+_SENSOR_STREAMS = (_ID_ODOMETRY, _ID_GPS, _ID_JOINTS)
+# Every message of the per-step exchange goes through SimFrames (mavlink_dialect/simframes.py).
+_FAST_IDS = (*_SENSOR_STREAMS, mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH,
+             mavlink.MAVLINK_MSG_ID_HIL_SENSOR, mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS)
+_MOCAP_POSE_COV = tuple(1e-6 if i in (0, 6, 11) else (7.6e-5 if i in (15, 18, 20) else 0.0) for i in range(21))
+_NAN_COV = (math.nan,) + (0.0,) * 20
 
 
 class ActuatorCommand(NamedTuple):
@@ -101,6 +112,9 @@ class PlantLink:
         """A fresh client: forget its requests, its partial frames and whether it ever answered."""
         self.bad_frames_before += self.codec.bad_frames
         self.codec = Codec(1, SIM_COMPONENT_ID)
+        self.frames = SimFrames(self.codec, _FAST_IDS)
+        self._pack = {i: self.frames.packer(i) for i in _FAST_IDS if i != mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS}
+        self.sensor_streams_off: set[int] = set()
         self.intervals_us: dict[int, int] = {}
         self._next_due_us: dict[int, int] = {}
         self.got_first_actuator = False
@@ -123,43 +137,40 @@ class PlantLink:
 
     def sample_bytes(self, s: PlantSample) -> bytes:
         t = s.time_us + HIL_TIME_ORIGIN_US
-        pack = self.codec.pack
+        pk = self._pack
+        off = self.sensor_streams_off
         out = []
-        if s.mocap is not None:
+        if s.mocap is not None and _ID_ODOMETRY not in off:
             p, q = s.mocap.pos_ned_m, s.mocap.q_wxyz
-            cov = [0.0] * 21
-            cov[0] = cov[6] = cov[11] = 1e-6
-            cov[15] = cov[18] = cov[20] = 7.6e-5
-            out.append(pack(mavlink.MAVLink_odometry_message(
+            out.append(pk[_ID_ODOMETRY](
                 time_usec=t, frame_id=mavlink.MAV_FRAME_LOCAL_NED, child_frame_id=mavlink.MAV_FRAME_BODY_FRD,
-                x=p[0], y=p[1], z=p[2], q=list(q), vx=math.nan, vy=math.nan, vz=math.nan,
-                rollspeed=math.nan, pitchspeed=math.nan, yawspeed=math.nan, pose_covariance=cov,
-                velocity_covariance=[math.nan] + [0.0] * 20, reset_counter=0,
-                estimator_type=mavlink.MAV_ESTIMATOR_TYPE_MOCAP, quality=100)))
-        if s.gps is not None:
+                x=p[0], y=p[1], z=p[2], q=q, vx=math.nan, vy=math.nan, vz=math.nan,
+                rollspeed=math.nan, pitchspeed=math.nan, yawspeed=math.nan, pose_covariance=_MOCAP_POSE_COV,
+                velocity_covariance=_NAN_COV, reset_counter=0,
+                estimator_type=mavlink.MAV_ESTIMATOR_TYPE_MOCAP, quality=100))
+        if s.gps is not None and _ID_GPS not in off:
             g = s.gps
             vn, ve, vd = g.vel_ned_m_s
             speed = math.hypot(vn, ve)
             cog = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000 if speed > 0.05 else 65535
-            out.append(pack(mavlink.MAVLink_hil_gps_message(
+            out.append(pk[_ID_GPS](
                 time_usec=self.gps_epoch_us + s.time_us, fix_type=g.fix_type,
                 lat=int(round(g.lat_deg * 1e7)), lon=int(round(g.lon_deg * 1e7)), alt=int(round(g.alt_msl_m * 1000)),
                 eph=int(round(g.eph_m * 100)), epv=int(round(g.epv_m * 100)), vel=int(round(speed * 100)),
                 vn=int(round(vn * 100)), ve=int(round(ve * 100)), vd=int(round(vd * 100)), cog=cog,
-                satellites_visible=g.satellites, id=0, yaw=0)))
-        if s.joints is not None:
+                satellites_visible=g.satellites, id=0, yaw=0))
+        if s.joints is not None and _ID_JOINTS not in off:
             j = s.joints
-            out.append(pack(mavlink.MAVLink_arm_joint_state_message(
-                time_usec=t, joint_count=2, position=[*j.q_rad, math.nan, math.nan],
-                velocity=[*j.qdot_rad_s, math.nan, math.nan], effort=_NAN4)))
+            out.append(pk[_ID_JOINTS](time_usec=t, joint_count=2, position=(*j.q_rad, math.nan, math.nan),
+                                      velocity=(*j.qdot_rad_s, math.nan, math.nan), effort=_NAN4))
         tr = s.truth
         if self._due(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, t):
-            out.append(pack(self._hil_state_quaternion(t, tr)))
+            out.append(self._hil_state_quaternion(t, tr))
         if self._due(mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH, t):
-            out.append(pack(mavlink.MAVLink_sim_ground_truth_message(
-                time_usec=t, position=list(tr.pos_ned_m), velocity=list(tr.vel_ned_m_s),
-                acceleration=list(tr.accel_ned_m_s2), q=list(tr.q_wxyz), angular_velocity=list(tr.omega_frd_rad_s),
-                joint_position=[*tr.q_rad, math.nan, math.nan], joint_velocity=[*tr.qdot_rad_s, math.nan, math.nan])))
+            out.append(pk[mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH](
+                time_usec=t, position=tr.pos_ned_m, velocity=tr.vel_ned_m_s,
+                acceleration=tr.accel_ned_m_s2, q=tr.q_wxyz, angular_velocity=tr.omega_frd_rad_s,
+                joint_position=(*tr.q_rad, math.nan, math.nan), joint_velocity=(*tr.qdot_rad_s, math.nan, math.nan)))
         imu = s.imu
         fields = FIELDS_ACCEL | FIELDS_GYRO
         mag = (0.0, 0.0, 0.0)
@@ -171,23 +182,23 @@ class PlantLink:
             fields |= FIELDS_BARO
             pressure, temperature, pressure_alt = s.baro.pressure_hpa, s.baro.temperature_degc, s.baro.pressure_alt_m
         a, w = imu.accel_frd_m_s2, imu.gyro_frd_rad_s
-        out.append(pack(mavlink.MAVLink_hil_sensor_message(
+        out.append(pk[mavlink.MAVLINK_MSG_ID_HIL_SENSOR](
             time_usec=t, xacc=a[0], yacc=a[1], zacc=a[2], xgyro=w[0], ygyro=w[1], zgyro=w[2],
             xmag=mag[0], ymag=mag[1], zmag=mag[2], abs_pressure=pressure, diff_pressure=0.0,
-            pressure_alt=pressure_alt, temperature=temperature, fields_updated=fields, id=0)))
+            pressure_alt=pressure_alt, temperature=temperature, fields_updated=fields, id=0))
         self.last_sample_time_usec = t
         self._tick += 1
         return b"".join(out)
 
-    def _hil_state_quaternion(self, t: int, tr):
+    def _hil_state_quaternion(self, t: int, tr) -> bytes:
         lat, lon = ned_to_lat_lon(tr.pos_ned_m[0], tr.pos_ned_m[1], self.home[0], self.home[1])
         # Accelerations as Gazebo sends them and PX4 reads them (it divides by 1000): the NED
         # kinematic acceleration in m/s^2 * 1000, not the spec's mG.
         ax, ay, az = tr.accel_ned_m_s2
         v = tr.vel_ned_m_s
         speed = int(round(math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) * 100))
-        return mavlink.MAVLink_hil_state_quaternion_message(
-            time_usec=t, attitude_quaternion=list(tr.q_wxyz), rollspeed=tr.omega_frd_rad_s[0],
+        return self._pack[mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION](
+            time_usec=t, attitude_quaternion=tr.q_wxyz, rollspeed=tr.omega_frd_rad_s[0],
             pitchspeed=tr.omega_frd_rad_s[1], yawspeed=tr.omega_frd_rad_s[2],
             lat=int(round(lat * 1e7)), lon=int(round(lon * 1e7)), alt=int(round((self.home[2] - tr.pos_ned_m[2]) * 1000)),
             vx=int(round(v[0] * 100)), vy=int(round(v[1] * 100)), vz=int(round(v[2] * 100)),
@@ -203,7 +214,7 @@ class PlantLink:
         """Decode bytes from the flight stack; returns its actuator commands in arrival order.
         Command acknowledgements wait in the outbox (`take_outbox`)."""
         cmds = []
-        for msg in self.codec.parse(data):
+        for msg in self.frames.parse(data):
             mid = msg.get_msgId()
             if mid == mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
                 cmd = decode_actuators(msg, self.servo_torque_max_nm)
@@ -230,6 +241,13 @@ class PlantLink:
                     and interval == interval:
                 self.intervals_us[int(msg_id)] = int(interval)
                 self._next_due_us.pop(int(msg_id), None)
+                result = mavlink.MAV_RESULT_ACCEPTED
+            elif msg_id in _SENSOR_STREAMS and interval in (-1.0, 0.0):
+                # sensor streams run at their sensor's rate: only off (-1) and back on (0, the default)
+                if interval < 0:
+                    self.sensor_streams_off.add(int(msg_id))
+                else:
+                    self.sensor_streams_off.discard(int(msg_id))
                 result = mavlink.MAV_RESULT_ACCEPTED
             else:
                 result = mavlink.MAV_RESULT_DENIED

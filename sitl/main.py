@@ -69,6 +69,8 @@ def main_command(
     serial: Annotated[str | None, typer.Option("--serial", help="Serve a serial port (HITL): DEVICE[:BAUD].")] = None,
     servo_bus: Annotated[Path | None, typer.Option(help="Put the arm's servos on a Dynamixel bus: a "
                                                         "pseudo-terminal linked at this path.")] = None,
+    spin_us: Annotated[float, typer.Option(help="Lockstep: poll for the reply this long before sleeping in select "
+                                                "(0 = block at once).")] = 1000.0,
 ) -> None:
     """The MuJoCo plant behind the PX4 simulator MAVLink API."""
     if not (0 <= instance <= 9):
@@ -107,9 +109,11 @@ def main_command(
         plant.set_wind_force(sc.wind_force_ned_n)
     if not (math.isfinite(pace_spin_ms) and 0 <= pace_spin_ms <= 100):
         fail(f"--pace-spin-ms must be within 0..100, got {pace_spin_ms}")
+    if not (math.isfinite(spin_us) and 0 <= spin_us <= 100_000):
+        fail(f"--spin-us must be within 0..100000, got {spin_us}")
     device, baud = parse_serial(serial) if serial is not None else (None, 921600)
     cfg = ServerConfig(instance=instance, speed_factor=speed_factor, lockstep_timeout_s=lockstep_timeout,
-                       pace_spin_s=pace_spin_ms * 1e-3,
+                       pace_spin_s=pace_spin_ms * 1e-3, spin_s=spin_us * 1e-6,
                        wait_first_actuator=wait_first_actuator, duration_s=duration, record_path=record, viewer=viewer,
                        serial_device=device, serial_baud=baud)
     bus = None

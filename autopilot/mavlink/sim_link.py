@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from mavlink_dialect import Codec, mavlink
+from mavlink_dialect.simframes import SimFrames
 
 from autopilot.core import FlightCore
 from autopilot.failure_injection import FailureInjector
@@ -44,6 +45,10 @@ GROUP_ACCEL = 0b111
 GROUP_GYRO = 0b111 << 3
 GROUP_MAG = 0b111 << 6
 GROUP_BARO = (1 << 9) | (1 << 11) | (1 << 12)
+# The per-step exchange, packed and parsed without pymavlink's message objects.
+_FAST_IDS = (mavlink.MAVLINK_MSG_ID_HIL_SENSOR, mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_HIL_GPS,
+             mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE, mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH,
+             mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS)
 _MOCAP_TYPES = (mavlink.MAV_ESTIMATOR_TYPE_MOCAP, mavlink.MAV_ESTIMATOR_TYPE_VISION, mavlink.MAV_ESTIMATOR_TYPE_VIO)
 
 
@@ -76,6 +81,8 @@ class SimLink:
         if core.state_source == "truth" or not joints:
             ignored.add(mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE)
         self.codec.ignore_ids = frozenset(ignored)
+        self.frames = SimFrames(self.codec, _FAST_IDS)
+        self._pack_actuators = self.frames.packer(mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS)
         self.system_id = system_id
         self.tau_max_nm = core.params["AM_TAU_MAX_NM"]
         self.want_truth = core.state_source == "truth"
@@ -120,6 +127,10 @@ class SimLink:
             # the others (jMAVSim, Gazebo), stopped once SIM_GROUND_TRUTH shows up.
             out.append(self._set_interval(mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH, 1))  # every sensor step
             out.append(self._set_interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, HIL_STATE_INTERVAL_US))
+            # The truth replaces the encoders and the motion capture: ask the plant to stop them
+            # (this project's plant honours it; others deny it, and the link ignores them anyway).
+            out.append(self._set_interval(mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE, -1))
+            out.append(self._set_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, -1))
         return b"".join(out)
 
     def _set_interval(self, msg_id: int, interval_us: int) -> bytes:
@@ -130,7 +141,7 @@ class SimLink:
     def receive(self, data: bytes) -> bytes:
         out = self._pending
         self._pending = []
-        for msg in self.codec.parse(data):
+        for msg in self.frames.parse(data):
             reply = self._dispatch(msg)
             if reply is not None:
                 out.append(reply)
@@ -232,6 +243,5 @@ class SimLink:
             controls[ch] = max(-1.0, min(1.0, tau / self.tau_max_nm))
         self.last_controls = controls
         self.stats.actuator_replies += 1
-        return self.codec.pack(mavlink.MAVLink_hil_actuator_controls_message(
-            time_usec=t, controls=controls, mode=MODE_FLAG_CUSTOM | (MODE_FLAG_ARMED if out.armed else 0),
-            flags=FLAG_LOCKSTEP))
+        return self._pack_actuators(time_usec=t, controls=controls,
+                                    mode=MODE_FLAG_CUSTOM | (MODE_FLAG_ARMED if out.armed else 0), flags=FLAG_LOCKSTEP)

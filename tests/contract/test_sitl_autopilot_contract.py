@@ -94,7 +94,16 @@ def test_dialect_messages_used_on_both_sides():
     assert mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH == 45003
     assert all(45000 <= mid <= 45099 for mid in mavlink.mavlink_map if mid >= 45000)
     plant_names, ap_names = _names(plant_link), _names(ap_link)
-    sent_by_plant = _dialect_ids(plant_names, "MAVLink_")
+    # What the plant sends, from its bytes: every stream on, ground truth requested.
+    p = Plant("paper", seed=0)
+    link = plant_link.PlantLink(p.servo_torque_max_nm, p.step_us)
+    link.intervals_us[mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH] = 1
+    rx = Codec(255, 0)
+    sent = set()
+    for _ in range(50):
+        sent |= {m.get_msgId() for m in rx.parse(link.sample_bytes(p.sample()))}
+        p.advance()
+    sent_by_plant = {mid for mid in sent if mid >= 45000}
     handled_by_ap = _dialect_ids(ap_names, "MAVLINK_MSG_ID_")
     assert sent_by_plant == {45000, 45003}
     assert sent_by_plant <= handled_by_ap, "the plant sends dialect messages the autopilot never reads"
@@ -109,8 +118,10 @@ def test_ground_truth_requests_are_accepted_by_the_plant():
     assert plant.receive(link.connected()) == []
     acks = Codec(255, 0).parse(plant.take_outbox())
     assert [(a.command, a.result) for a in acks] == [(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                                                      mavlink.MAV_RESULT_ACCEPTED)] * 2
+                                                      mavlink.MAV_RESULT_ACCEPTED)] * 4
     assert plant.intervals_us[mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH] > 0
+    # the truth carries joints and pose: the encoder and motion-capture streams are turned off
+    assert plant.sensor_streams_off == {mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE, mavlink.MAVLINK_MSG_ID_ODOMETRY}
     assert mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION in plant.intervals_us
     assert plant.stats.heartbeats == 1
 

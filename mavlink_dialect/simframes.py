@@ -1,0 +1,186 @@
+"""Fixed-layout frames for the simulator link: the messages exchanged every lockstep step packed
+from field values and parsed to light tuples, beside a `Codec` that handles everything else.
+
+The simulator link carries a few message types thousands of times per second each way (HIL_SENSOR,
+HIL_ACTUATOR_CONTROLS, ARM_JOINT_STATE, ODOMETRY, SIM_GROUND_TRUTH...). Building pymavlink's
+message objects for them is most of the link's cost. `SimFrames` packs those from their field
+values and parses them into a named tuple per type whose attributes are the pymavlink message's
+field names and which answers `get_msgId()` / `get_type()` like one, so the code that reads
+messages reads both alike.
+
+The wire format is the `Codec`'s, byte for byte: MAVLink 2, unsigned, trailing zero bytes of
+the payload dropped, the Codec's sequence counter and ids (tests/mavlink_dialect check the two
+produce identical frames and fields). Whenever the Codec would do something else (it signs its
+frames), or the bytes are not a complete unsigned MAVLink 2 frame of a fast type with a good CRC,
+the Codec does the work: it also keeps its partial frames and its resynchronisation after
+garbage, so the robustness is the Codec's; while it holds a partial frame, every byte goes to it.
+"""
+
+from __future__ import annotations
+
+import keyword
+import struct
+from collections import namedtuple
+from typing import Any, Callable, Iterable
+
+from mavlink_dialect import Codec, mavlink
+
+_HEADER = struct.Struct("<BBBBBBHB")  # len, incompat, compat, seq, sysid, compid, msgid (24 bit)
+_CRC = struct.Struct("<H")
+_MAGIC_V2 = 0xFD
+
+
+def _crc16(body: bytes, crc_extra: int) -> int:
+    return mavlink.mcrf4xx(body + bytes((crc_extra,)), 0xFFFF) if mavlink.mcrf4xx is not None else \
+        mavlink.x25crc(bytearray(body) + bytearray((crc_extra,))).crc
+
+
+class _Layout:
+    """One message type: its payload struct, and functions from declared field order to the wire
+    order and back, compiled once from pymavlink's generated tables."""
+
+    def __init__(self, msg_id: int):
+        msgtype = mavlink.mavlink_map[msg_id]
+        if b"c" in bytes(msgtype.native_format):
+            raise ValueError(f"{msgtype.msgname}: char fields are not supported by SimFrames")
+        self.msg_id = msg_id
+        self.name = msgtype.msgname
+        self.crc_extra = msgtype.crc_extra
+        self.struct = msgtype.unpacker
+        self.size = msgtype.unpacker.size
+        names = list(msgtype.fieldnames)
+        lengths = msgtype.lengths  # per wire-ordered field
+        starts = [sum(lengths[:i]) for i in range(len(lengths))]
+        wire_of = msgtype.orders  # declared field k is wire field wire_of[k]
+        declared_of = {w: k for k, w in enumerate(wire_of)}
+        args = [n if not keyword.iskeyword(n) else f"{n}_" for n in names]
+        # pack(declared fields) -> payload bytes, arrays spread in wire order
+        spread = []
+        for w in range(len(lengths)):
+            a = args[declared_of[w]]
+            spread.append(a if lengths[w] == 1 else f"*{a}")
+        src = f"def pack({', '.join(args)}, _p=_s.pack):\n    return _p({', '.join(spread)})\n"
+        # unpack(payload tuple) -> declared fields (arrays as tuples)
+        parts = []
+        for k in range(len(names)):
+            w = wire_of[k]
+            parts.append(f"t[{starts[w]}]" if lengths[w] == 1 else f"t[{starts[w]}:{starts[w] + lengths[w]}]")
+        src += f"def fields(t):\n    return ({', '.join(parts)},)\n"
+        ns: dict[str, Any] = {"_s": msgtype.unpacker}
+        exec(src, ns)  # noqa: S102 - the source is built from the generated field tables only
+        self.pack_payload: Callable[..., bytes] = ns["pack"]
+        self.fields: Callable[[tuple], tuple] = ns["fields"]
+        base = namedtuple(self.name.title().replace("_", ""), args)  # noqa: PYI024
+        msg_id_, name_ = msg_id, self.name
+
+        class Message(base):
+            __slots__ = ()
+
+            def get_msgId(self) -> int:  # noqa: N802 - pymavlink's name
+                return msg_id_
+
+            def get_type(self) -> str:
+                return name_
+
+        Message.__name__ = base.__name__
+        self.message = Message
+
+
+class SimFrames:
+    """Fast frames of `ids` over `codec` (module docstring)."""
+
+    def __init__(self, codec: Codec, ids: Iterable[int]):
+        self.codec = codec
+        self._layouts = {i: _Layout(i) for i in ids}
+        self._buf = bytearray()
+        self._codec_holds = False  # the Codec may keep a partial frame from our last hand-over
+        self.fast_packed = 0
+        self.fast_parsed = 0
+
+    def packer(self, msg_id: int) -> Callable[..., bytes]:
+        """A function of the message's fields (pymavlink's names and order) returning its frame."""
+        lay = self._layouts[msg_id]
+        pack_payload, crc_extra, codec = lay.pack_payload, lay.crc_extra, self.codec
+        mav = codec.mav
+        msg_class = mavlink.mavlink_map[msg_id]
+
+        def pack(*args, **kwargs) -> bytes:
+            if mav.signing.sign_outgoing:  # the Codec signs: let it build the frame
+                return codec.pack(msg_class(*args, **kwargs))
+            payload = pack_payload(*args, **kwargs).rstrip(b"\0") or b"\0"  # MAVLink 2 drops trailing zeros
+            seq = mav.seq
+            body = _HEADER.pack(len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF,
+                                msg_id >> 16) + payload
+            frame = b"\xfd" + body + _CRC.pack(_crc16(body, crc_extra))
+            mav.seq = (seq + 1) % 256
+            codec.packets_sent += 1
+            codec.bytes_sent += len(frame)
+            self.fast_packed += 1
+            return frame
+
+        return pack
+
+    def parse(self, data: bytes) -> list:
+        """Messages completed by `data`, in order: fast types as their named tuples, the rest as
+        the Codec returns them."""
+        codec = self.codec
+        if self._codec_holds:
+            if codec.stats()["pending_bytes"]:
+                return self._to_codec(data)
+            self._codec_holds = False
+        buf = self._buf
+        buf += data
+        out: list = []
+        pos, end = 0, len(buf)
+        layouts = self._layouts
+        ignore = codec.ignore_ids
+        while pos < end:
+            if buf[pos] != _MAGIC_V2 or (end - pos >= 3 and buf[pos + 2] != 0):
+                break  # not an unsigned MAVLink 2 frame: the Codec's
+            if end - pos < 10:
+                break  # header incomplete: wait (below)
+            msg_id = buf[pos + 7] | (buf[pos + 8] << 8) | (buf[pos + 9] << 16)
+            lay = layouts.get(msg_id)
+            if lay is None:
+                break
+            mlen = buf[pos + 1]
+            size = mlen + 12
+            if end - pos < size:
+                break
+            body = bytes(buf[pos + 1 : pos + size - 2])
+            if buf[pos + size - 2] | (buf[pos + size - 1] << 8) != _crc16(body, lay.crc_extra):
+                break
+            pos += size
+            codec.packets_received += 1
+            codec.bytes_received += size
+            if msg_id in ignore:
+                codec.ignored += 1
+                continue
+            payload = body[9:]
+            if mlen < lay.size:
+                payload += bytes(lay.size - mlen)
+            elif mlen > lay.size:
+                payload = payload[: lay.size]
+            out.append(lay.message(*lay.fields(lay.struct.unpack(payload))))
+            self.fast_parsed += 1
+        rest = bytes(buf[pos:])
+        del buf[:]
+        if not rest:
+            return out
+        if rest[0] == _MAGIC_V2 and len(rest) < 280 and self._may_be_partial_fast(rest):
+            buf += rest  # the start of a fast frame: wait for the rest of it
+            return out
+        return out + self._to_codec(rest)
+
+    def _to_codec(self, data: bytes) -> list:
+        self._codec_holds = True
+        return self.codec.parse(data)
+
+    def _may_be_partial_fast(self, rest: bytes) -> bool:
+        """An unsigned frame of a fast type whose bytes have not all arrived yet."""
+        if len(rest) >= 3 and rest[2] != 0:
+            return False
+        if len(rest) >= 10:
+            msg_id = rest[7] | (rest[8] << 8) | (rest[9] << 16)
+            return msg_id in self._layouts and len(rest) < rest[1] + 12
+        return True
