@@ -48,6 +48,7 @@ from autopilot.recording import AUTOPILOT_COLUMNS, autopilot_row
 from autopilot.scenario import ScenarioError, load_autopilot_scenario
 from autopilot.ulog import FlightLogger
 from clitools import fail, parse_param_sets, run_app
+from mavlink_dialect.lockstep import WAIT_POLICIES, WaitPolicy
 
 SIM_BASE_PORT = 4560
 AIDS = {"mocap": 0, "gps": 1}
@@ -136,8 +137,10 @@ def main_command(
     duration: Annotated[float | None, typer.Option(help="Stop after S seconds of sensor time.")] = None,
     record: Annotated[Path | None, typer.Option(help="Write the flight record (.npy) here at exit.")] = None,
     timing: Annotated[Path | None, typer.Option(help="Write wall-clock loop periods (JSON) here at exit.")] = None,
-    spin_us: Annotated[float, typer.Option(help="Poll the sim link this long before sleeping (wake-up "
-                                                "latency vs CPU; 2500 keeps real-time jitter lowest).")] = 300.0,
+    lockstep_wait: Annotated[str, typer.Option(help="Sim link: how to wait for each sample: adaptive | spin | "
+                                                    "block (mavlink_dialect/lockstep.py).")] = "adaptive",
+    spin_us: Annotated[float, typer.Option(help="Sim link: the longest spin for a sample before sleeping (wake-up "
+                                                "latency vs CPU; 2500 keeps real-time jitter lowest).")] = 200.0,
     ground: Annotated[bool, typer.Option("--ground/--no-ground", help="Serve the ground links (UDP, as PX4).")] = True,
     params_file: Annotated[Path | None, typer.Option(help="Load parameters from and save them to this file.")] = None,
     speed_factor: Annotated[float, typer.Option(help="The simulator's speed factor (scales loss timeouts).")] = 1.0,
@@ -208,6 +211,8 @@ def main_command(
         fail(str(e))
     if not (math.isfinite(spin_us) and 0 <= spin_us <= 100_000):
         fail(f"--spin-us must be within 0..100000, got {spin_us}")
+    if lockstep_wait not in WAIT_POLICIES:
+        fail(f"unknown --lockstep-wait {lockstep_wait!r} (choose from {', '.join(WAIT_POLICIES)})")
     if not (math.isfinite(speed_factor) and speed_factor >= 0):
         fail(f"--speed-factor must be >= 0, got {speed_factor}")
     binds = parse_binds(bind)
@@ -215,7 +220,7 @@ def main_command(
     signing = open_signing(signing_key_file, unsigned_link)
     sys.exit(fly(uri, params, state, targets, scenario is not None, duration, record, instance, timing, spin_us,
                  ground, params_file, speed_factor, remote_host, ulog_dir, signing, binds, role, tuple(link_names),
-                 simulated=is_sim))
+                 simulated=is_sim, lockstep_wait=lockstep_wait))
 
 
 # (local base, remote base, remote follows the instance, profile) as PX4 SITL's rcS
@@ -294,11 +299,11 @@ def open_ground_socket(local_port: int, host: str = DEFAULT_BIND) -> socket.sock
 
 
 def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, duration_s: float | None,
-        record: Path | None, instance: int, timing: Path | None = None, spin_us: float = 300.0,
+        record: Path | None, instance: int, timing: Path | None = None, spin_us: float = 200.0,
         ground: bool = True, params_file: Path | None = None, speed_factor: float = 1.0,
         remote_host: str = "127.0.0.1", ulog_dir: Path | None = None, signing: SigningPolicy | None = None,
         binds: dict[str, str] | None = None, role: str = "onboard",
-        link_names: tuple[str, ...] = ("api", "gcs"), simulated: bool = True) -> int:
+        link_names: tuple[str, ...] = ("api", "gcs"), simulated: bool = True, lockstep_wait: str = "adaptive") -> int:
     signing = signing if signing is not None else SigningPolicy()
     binds = binds or dict.fromkeys(GROUND_PORTS, DEFAULT_BIND)
     signing.set_unix_time(time.time())
@@ -386,11 +391,11 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
             if ep is None:
                 break
             log(f"simulator connected on {uri}")
-            if hasattr(ep, "spin_s"):
-                ep.spin_s = spin_us * 1e-6
+            if hasattr(ep, "wait"):
+                ep.wait = WaitPolicy(lockstep_wait, spin_us * 1e-6)
             link = SimLink(core, system_id=instance + 1, component_id=1, on_step=on_step, before_step=before_step,
                            on_gps=vehicle.on_gps, joints=vehicle.ee_services, failures=vehicle.failures,
-                           simulated=simulated)
+                           simulated=simulated, defer_on_step=True)
             link_box[:] = [link]
             ep.send(link.connected())
             done = False
@@ -408,6 +413,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
                         ep.send(out)
                     except OSError:
                         break
+                link.run_deferred()  # record after the reply is on its way: off the lockstep critical path
                 now = link.time_us
                 if links and now is not None and now >= next_ground_us[0]:
                     service_ground(now)
@@ -427,6 +433,8 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
             log("simulator disconnected; reconnecting")
             time.sleep(0.2)
     finally:
+        if link is not None:
+            link.run_deferred()
         try:
             signing.checkpoint()
         except KeyStoreError as e:

@@ -1,12 +1,15 @@
-"""Benchmark: the paper scenario in-process and across processes in lockstep, side by side, and a
-real-time run with the autopilot's loop periods.
+"""Benchmark: in-process against two processes in lockstep, side by side, for every lockstep wait
+policy, on a quiet machine and with a CPU hog pinned on the other core; and a real-time run with
+the autopilot's loop periods.
 
-    python bench/bench_sitl.py [--duration S] [--repeat N] [--realtime S] [--instance I]
+    python bench/bench_sitl.py [--duration S] [--repeat N] [--scenarios paper,tuned_estimated]
+                               [--policies adaptive,spin,block] [--no-hog] [--realtime S] [--instance I]
 
-Lockstep real-time factor is the plant's in-flight figure (simulated time over wall time from
-the first actuator reply to the end, so process start-up is not counted); the in-process figure
-is the runner's. The real-time run (`--speed-factor 1`) reports, per loop, the wall-clock period
-p50 / p99 / max and overruns (a period above 1.5x nominal), measured in the autopilot process.
+Each repetition measures, back to back, the in-process run and one lockstep run per policy, so a
+ratio compares runs seconds apart; the table gives the median ratio and its spread (min..max)
+over the repetitions. Lockstep real-time factor is the plant's in-flight figure (simulated over
+wall time from the first actuator reply, so process start-up is not counted). The hog variant
+starts a busy loop pinned to the last CPU before the repetition and stops it after.
 """
 
 from __future__ import annotations
@@ -28,6 +31,8 @@ from sim.runner import run  # noqa: E402
 from sim.scenario import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
+POLICIES = ("adaptive", "spin", "block")
+HOG_SRC = "import os, sys\nos.sched_setaffinity(0, {int(sys.argv[1])})\nwhile True:\n    pass\n"
 
 
 def in_process_rtf(scenario: str, duration_s: float) -> float:
@@ -35,17 +40,17 @@ def in_process_rtf(scenario: str, duration_s: float) -> float:
     return r.sim_time_s / r.wall_time_s
 
 
-def two_process(scenario: str, duration_s: float, instance: int, speed: list[str],
-                extra_ap: list[str] | None = None) -> tuple[str, str]:
+def two_process(scenario: str, duration_s: float, instance: int, plant_args: list[str],
+                ap_args: list[str] | None = None) -> tuple[str, str]:
     path = str(load_scenario(scenario).path)
     py = sys.executable
     plant = subprocess.Popen([py, "-m", "sitl.main", "--instance", str(instance), "--scenario", path,
-                              "--wait-first-actuator", "--duration", str(duration_s), *speed],
+                              "--wait-first-actuator", "--duration", str(duration_s), *plant_args],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
     try:
         time.sleep(0.1)
         ap = subprocess.run([py, "-m", "autopilot.main", "--instance", str(instance), "--scenario", path,
-                             "--duration", str(duration_s), *(extra_ap or [])],
+                             "--duration", str(duration_s), *(ap_args or [])],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
                             timeout=duration_s * 20 + 60)
         out, _ = plant.communicate(timeout=60)
@@ -55,35 +60,86 @@ def two_process(scenario: str, duration_s: float, instance: int, speed: list[str
     return out, ap.stdout
 
 
-def lockstep_rtf(scenario: str, duration_s: float, instance: int) -> float:
-    plant_out, _ = two_process(scenario, duration_s, instance, ["--lockstep-max"])
+def lockstep_rtf(scenario: str, duration_s: float, instance: int, policy: str) -> float:
+    wait = ["--lockstep-wait", policy]
+    plant_out, _ = two_process(scenario, duration_s, instance, ["--lockstep-max", *wait], wait)
     m = re.search(r"([0-9.]+)x real time in flight", plant_out)
     if not m:
         raise RuntimeError(f"no real-time factor in the plant's output:\n{plant_out}")
     return float(m.group(1))
 
 
+class Hog:
+    """A busy loop pinned to one CPU for the duration of a `with` block."""
+
+    def __init__(self, cpu: int):
+        self.cpu = cpu
+        self.proc: subprocess.Popen | None = None
+
+    def __enter__(self) -> "Hog":
+        self.proc = subprocess.Popen([sys.executable, "-c", HOG_SRC, str(self.cpu)])
+        time.sleep(0.2)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.proc.kill()
+        self.proc.wait()
+
+
+def spread(vals: list[float]) -> str:
+    return f"{statistics.median(vals):6.3f} ({min(vals):.3f}..{max(vals):.3f})"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per lockstep measurement")
+    ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds per measurement")
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--realtime", type=float, default=30.0, help="seconds of the real-time run (0: skip)")
+    ap.add_argument("--scenarios", default="paper,tuned_estimated")
+    ap.add_argument("--policies", default=",".join(POLICIES))
+    ap.add_argument("--no-hog", action="store_true", help="skip the CPU-hog variant")
+    ap.add_argument("--realtime", type=float, default=0.0, help="seconds of a real-time run (0: skip)")
     ap.add_argument("--instance", type=int, default=7)
     ap.add_argument("--spin-us", type=float, default=2500.0, help="autopilot link spin in the real-time run")
     a = ap.parse_args()
-    rows: dict[str, list[float]] = {}
-    for _ in range(a.repeat):  # interleaved, so machine drift hits both paths alike
-        for scen in ("paper", "tuned_estimated"):
-            rows.setdefault(f"{scen}: in-process", []).append(in_process_rtf(scen, a.duration))
-            rows.setdefault(f"{scen}: two processes, lockstep", []).append(lockstep_rtf(scen, a.duration, a.instance))
-    print(f"{'case':42s} {'RTF median':>10s} {'min':>7s} {'max':>7s}")
-    for name, vals in rows.items():
-        print(f"{name:42s} {statistics.median(vals):10.1f} {min(vals):7.1f} {max(vals):7.1f}")
-    for scen in ("paper", "tuned_estimated"):
-        ip = statistics.median(rows[f"{scen}: in-process"])
-        ls = statistics.median(rows[f"{scen}: two processes, lockstep"])
-        print(f"{scen}: lockstep / in-process = {ls / ip:.3f}; lockstep {ls:.1f}x "
-              f"(target >= 15x): {'PASS' if ls >= 15 else 'BELOW TARGET'}")
+    scenarios = a.scenarios.split(",")
+    policies = a.policies.split(",")
+    loads = ["quiet"] + ([] if a.no_hog else ["hog"])
+    hog_cpu = max(os.sched_getaffinity(0))
+    rtf: dict[tuple, list[float]] = {}
+    ratio: dict[tuple, list[float]] = {}
+    for rep in range(a.repeat):
+        for load in loads:
+            for scen in scenarios:
+                ctx = Hog(hog_cpu) if load == "hog" else None
+                if ctx:
+                    ctx.__enter__()
+                try:
+                    ip = in_process_rtf(scen, a.duration)
+                    rtf.setdefault((load, scen, "in-process"), []).append(ip)
+                    for pol in policies:
+                        ls = lockstep_rtf(scen, a.duration, a.instance, pol)
+                        rtf.setdefault((load, scen, pol), []).append(ls)
+                        ratio.setdefault((load, scen, pol), []).append(ls / ip)
+                finally:
+                    if ctx:
+                        ctx.__exit__()
+            print(f"repetition {rep + 1}/{a.repeat} ({load}) done", file=sys.stderr, flush=True)
+    print(f"{a.repeat} repetitions of {a.duration:g} s; hog: a busy loop pinned to CPU {hog_cpu}; "
+          f"load average now {os.getloadavg()[0]:.2f}")
+    print(f"{'load':6s} {'scenario':16s} {'path':12s} {'RTF median (min..max)':>26s} {'lockstep / in-process':>30s}")
+    for load in loads:
+        for scen in scenarios:
+            for path in ("in-process", *policies):
+                vals = rtf[(load, scen, path)]
+                r = spread(ratio[(load, scen, path)]) if path != "in-process" else ""
+                print(f"{load:6s} {scen:16s} {path:12s} {statistics.median(vals):9.1f} "
+                      f"({min(vals):6.1f}..{max(vals):6.1f}) {r:>30s}")
+    for scen in scenarios:
+        for load, target in (("quiet", 0.6), ("hog", 0.3)):
+            if (load, scen, policies[0]) in ratio:
+                med = statistics.median(ratio[(load, scen, policies[0])])
+                print(f"{scen}, {load}: lockstep ({policies[0]}) / in-process = {med:.3f} "
+                      f"(target >= {target}): {'PASS' if med >= target else 'BELOW TARGET'}")
     if a.realtime > 0:
         with tempfile.TemporaryDirectory() as tmp:
             timing = Path(tmp) / "timing.json"

@@ -2,7 +2,7 @@
 
     amv-plant [--instance I] [--speed-factor F | --lockstep-max] [--scenario FILE] [--viewer]
               [--seed N] [--duration S] [--record FILE] [--wait-first-actuator]
-              [--serial DEVICE[:BAUD]] [--servo-bus PATH]
+              [--serial DEVICE[:BAUD]] [--servo-bus PATH] [--lockstep-wait adaptive|spin|block] [--spin-us N]
 
 `--serial` serves the simulator API on a serial port instead of TCP (PX4 HITL: the flight
 controller on USB or a UART, as `jmavsim -serial DEVICE BAUD`; default 921600 baud).
@@ -23,6 +23,7 @@ from typing import Annotated
 import typer
 
 from clitools import fail, run_app
+from mavlink_dialect.lockstep import WAIT_POLICIES
 from sitl.model.presets import PRESETS
 from sitl.plant import KEYFRAMES, Plant
 from sitl.scenario import PlantScenario, ScenarioError, load_plant_scenario
@@ -69,8 +70,9 @@ def main_command(
     serial: Annotated[str | None, typer.Option("--serial", help="Serve a serial port (HITL): DEVICE[:BAUD].")] = None,
     servo_bus: Annotated[Path | None, typer.Option(help="Put the arm's servos on a Dynamixel bus: a "
                                                         "pseudo-terminal linked at this path.")] = None,
-    spin_us: Annotated[float, typer.Option(help="Lockstep: poll for the reply this long before sleeping in select "
-                                                "(0 = block at once).")] = 1000.0,
+    lockstep_wait: Annotated[str, typer.Option(help="Lockstep: how to wait for each reply: adaptive | spin | "
+                                                    "block (mavlink_dialect/lockstep.py).")] = "adaptive",
+    spin_us: Annotated[float, typer.Option(help="Lockstep: the longest spin for a reply before sleeping.")] = 200.0,
 ) -> None:
     """The MuJoCo plant behind the PX4 simulator MAVLink API."""
     if not (0 <= instance <= 9):
@@ -111,9 +113,11 @@ def main_command(
         fail(f"--pace-spin-ms must be within 0..100, got {pace_spin_ms}")
     if not (math.isfinite(spin_us) and 0 <= spin_us <= 100_000):
         fail(f"--spin-us must be within 0..100000, got {spin_us}")
+    if lockstep_wait not in WAIT_POLICIES:
+        fail(f"unknown --lockstep-wait {lockstep_wait!r} (choose from {', '.join(WAIT_POLICIES)})")
     device, baud = parse_serial(serial) if serial is not None else (None, 921600)
     cfg = ServerConfig(instance=instance, speed_factor=speed_factor, lockstep_timeout_s=lockstep_timeout,
-                       pace_spin_s=pace_spin_ms * 1e-3, spin_s=spin_us * 1e-6,
+                       pace_spin_s=pace_spin_ms * 1e-3, spin_s=spin_us * 1e-6, wait_policy=lockstep_wait,
                        wait_first_actuator=wait_first_actuator, duration_s=duration, record_path=record, viewer=viewer,
                        serial_device=device, serial_baud=baud)
     bus = None

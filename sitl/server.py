@@ -42,6 +42,7 @@ import select
 
 import numpy as np
 
+from mavlink_dialect.lockstep import WaitPolicy
 from sitl.hil import HIL_TIME_ORIGIN_US, PlantLink
 from sitl.plant import Plant
 from sitl.recording import PLANT_COLUMNS, plant_row
@@ -59,7 +60,8 @@ class ServerConfig:
     host: str = "0.0.0.0"
     speed_factor: float = 1.0  # 0 = as fast as the client answers
     lockstep_timeout_s: float = 0.5
-    spin_s: float = 0.001  # poll for the reply this long before sleeping (wake-ups cost ~35 us here)
+    wait_policy: str = "adaptive"  # lockstep: how to wait for the reply (mavlink_dialect/lockstep.py)
+    spin_s: float = 200e-6  # the longest spin for a reply before sleeping in select
     pace_spin_s: float = 0.0015  # real-time pacing: spin (not sleep) this long before each step
     wait_first_actuator: bool = False
     duration_s: float | None = None  # stop after this much flight time (from the first reply)
@@ -189,6 +191,7 @@ class ServerStats:
     freewheel_steps: int = 0
     disconnects: int = 0
     max_reply_wait_s: float = 0.0
+    reply_wait_total_s: float = 0.0  # lockstep: wall time spent waiting for replies, summed
     reply_waits_s: list[float] = field(default_factory=list)
 
 
@@ -211,6 +214,7 @@ class PlantServer:
         self.transport = SerialTransport(cfg) if cfg.serial_device else TcpTransport(cfg)
         self.log = log
         self.stats = ServerStats()
+        self.wait = WaitPolicy(cfg.wait_policy, cfg.spin_s)
         self.link = PlantLink(plant.servo_torque_max_nm, plant.step_us, gps_epoch_us=int(time.time() * 1e6),
                               home=(plant.sensor_config.home_lat_deg, plant.sensor_config.home_lon_deg,
                                     plant.sensor_config.home_alt_m))
@@ -296,12 +300,16 @@ class PlantServer:
                 deadline = None if (cfg.wait_first_actuator and not link.got_first_actuator) else (
                     t_wait + cfg.lockstep_timeout_s if lockstep else t_wait)
                 matched = False
-                spin_until = t_wait + cfg.spin_s if lockstep else t_wait
+                window = self.wait.window_s() if lockstep else 0.0
+                spin_until = t_wait + window
+                spinning = window > 0.0
                 while True:
                     timeout = None if deadline is None else max(0.0, deadline - time.perf_counter())
                     if timeout is None:
                         timeout = 0.2  # wait-first: poll so a stop request is seen
-                    spinning = time.perf_counter() < spin_until
+                    if spinning and time.perf_counter() >= spin_until:
+                        spinning = False
+                        self.wait.spun(False)
                     if spinning or sel.select(timeout):
                         try:
                             data = conn.recv(65536)
@@ -320,6 +328,8 @@ class PlantServer:
                             if out and not self._send(conn, out):
                                 return
                     if matched or self._stop:
+                        if spinning:
+                            self.wait.spun(True)
                         break
                     if deadline is not None and time.perf_counter() >= deadline:
                         break
@@ -328,6 +338,7 @@ class PlantServer:
                 waited = time.perf_counter() - t_wait
                 if lockstep:
                     self.stats.max_reply_wait_s = max(self.stats.max_reply_wait_s, waited)
+                    self.stats.reply_wait_total_s += waited
                     if not matched:
                         self.stats.lockstep_misses += 1
                         if self.stats.lockstep_misses in (1, 10, 100) or self.stats.lockstep_misses % 1000 == 0:
@@ -422,7 +433,8 @@ class PlantServer:
     def summary(self) -> str:
         st = self.stats
         rtf = self.flight_rtf()
-        return (f"simulator: {'%.1fx real time in flight, ' % rtf if rtf else ''}{st.steps} steps, {st.connections} connection(s), {st.lockstep_misses} lockstep "
+        wait = f"mean reply wait {st.reply_wait_total_s / st.steps * 1e6:.0f} us, " if st.steps else ""
+        return (f"simulator: {'%.1fx real time in flight, ' % rtf if rtf else ''}{wait}{st.steps} steps, {st.connections} connection(s), {st.lockstep_misses} lockstep "
                 f"misses, {st.freewheel_steps} freewheel steps, {self.link.bad_frames} bad frames skipped, "
-                f"{self.link.stats.stale_actuator_msgs} stale replies")
+                f"{self.link.stats.stale_actuator_msgs} stale replies; {self.wait.summary()}")
 

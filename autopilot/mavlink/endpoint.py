@@ -19,6 +19,8 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
+from mavlink_dialect.lockstep import WaitPolicy
+
 SCHEMES = ("tcp", "tcpin", "udp", "udpout", "serial")
 
 
@@ -71,14 +73,15 @@ class Endpoint:
 
 
 class SocketEndpoint(Endpoint):
-    """A socket. `spin_s` > 0 polls without blocking for that long before sleeping in select:
-    waking a sleeping process costs tens of microseconds on a VM, a spin a few (lockstep links)."""
+    """A socket. With a `wait` policy (lockstep links, mavlink_dialect/lockstep.py) `recv` may poll
+    without blocking for the policy's window before it sleeps in select: waking a sleeping process
+    costs a few microseconds here, a spin less, but only while the peer runs on another CPU."""
 
-    def __init__(self, sock: socket.socket, peer=None, stream: bool = True, spin_s: float = 0.0):
+    def __init__(self, sock: socket.socket, peer=None, stream: bool = True, wait: WaitPolicy | None = None):
         self.sock = sock
         self.peer = peer
         self.stream = stream
-        self.spin_s = spin_s
+        self.wait = wait
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -89,8 +92,8 @@ class SocketEndpoint(Endpoint):
         elif self.peer is not None:
             self.sock.sendto(data, self.peer)
 
-    def _spin(self) -> bytes | None:
-        end = time.perf_counter() + self.spin_s
+    def _spin(self, window_s: float) -> bytes | None:
+        end = time.perf_counter() + window_s
         sock = self.sock
         while True:
             try:
@@ -105,10 +108,14 @@ class SocketEndpoint(Endpoint):
                 return b""
 
     def recv(self, timeout_s: float | None) -> bytes | None:
-        if self.spin_s > 0.0:
-            data = self._spin()
-            if data is not None:
-                return data
+        wait = self.wait
+        if wait is not None:
+            window = wait.window_s()
+            if window > 0.0:
+                data = self._spin(window)
+                wait.spun(data is not None)
+                if data is not None:
+                    return data
         r, _, _ = select.select([self.sock], [], [], timeout_s)
         if not r:
             return None

@@ -69,7 +69,7 @@ class SimLink:
     def __init__(self, core: FlightCore, system_id: int = 1, component_id: int = 1,
                  on_step: Callable[[int, ActuatorOutputs], None] | None = None,
                  before_step: Callable[[int], None] | None = None, on_gps=None, joints: bool = True,
-                 failures: FailureInjector | None = None, simulated: bool = True):
+                 failures: FailureInjector | None = None, simulated: bool = True, defer_on_step: bool = False):
         self.core = core
         self.joints = joints
         self.failures = failures if failures is not None else FailureInjector(core.params)
@@ -87,6 +87,10 @@ class SimLink:
         self.tau_max_nm = core.params["AM_TAU_MAX_NM"]
         self.want_truth = core.state_source == "truth"
         self.on_step = on_step  # after each core step: (time_us, outputs), e.g. a recorder
+        # defer_on_step: hold the on_step calls until run_deferred(), so the caller can send the
+        # reply first and record while the simulator integrates (the next receive runs them anyway).
+        self.defer_on_step = defer_on_step
+        self._deferred: list[tuple[int, ActuatorOutputs]] = []
         self.before_step = before_step  # before each core step: (time_us), e.g. a target timeline
         self.on_gps = on_gps  # every HIL_GPS fix: (lat, lon, alt, vel_ned, eph_m, epv_m, fix_type, satellites)
         self.stats = SimLinkStats()
@@ -138,7 +142,15 @@ class SimLink:
             target_system=0, target_component=0, command=mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
             confirmation=0, param1=msg_id, param2=interval_us, param3=0, param4=0, param5=0, param6=0, param7=0))
 
+    def run_deferred(self) -> None:
+        """The on_step calls held back since the last time (defer_on_step)."""
+        if self._deferred:
+            steps, self._deferred = self._deferred, []
+            for t, out in steps:
+                self.on_step(t, out)
+
     def receive(self, data: bytes) -> bytes:
+        self.run_deferred()
         out = self._pending
         self._pending = []
         for msg in self.frames.parse(data):
@@ -231,7 +243,10 @@ class SimLink:
         out = core.step(t)
         self._last_out = out
         if self.on_step is not None:
-            self.on_step(t, out)
+            if self.defer_on_step:
+                self._deferred.append((t, out))
+            else:
+                self.on_step(t, out)
         return self._actuators(t, out)
 
     def _actuators(self, t: int, out: ActuatorOutputs) -> bytes:
