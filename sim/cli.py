@@ -1,7 +1,11 @@
-"""`amv-sim`: fly the paper's task in-process and write metrics, time series and figures.
+"""`amv-sim`: fly the paper's task in-process and write metrics, time series and figures; studies.
 
     amv-sim paper [--gains paper|tuned] [--inertia paper|realistic] [--state truth|estimated]
                   [--duration S] [--seed N] [--no-noise] [--set NAME=VALUE ...] --out DIR
+    amv-sim run --scenario FILE --out DIR
+    amv-sim sweep STUDY.toml --out DIR [--workers N] [--ray [ADDRESS]] [--format csv|parquet]
+    amv-sim replay DIR --run K --out OUT
+    amv-sim tune TUNE.toml --out DIR [--workers N] [--ray [ADDRESS]]
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ import json
 import math
 import os
 import sys
+import time
 
 # MuJoCo picks its GL backend when it is imported, so a headless --video needs EGL chosen first.
 if "--video" in sys.argv[1:] and "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
@@ -23,7 +28,7 @@ from autopilot.core import STATE_SOURCES
 from autopilot.params import PRESETS as GAIN_PRESETS
 from autopilot.params import ParamError, ParamStore
 from clitools import UserError, fail, parse_param_sets, run_app
-from sim.metrics import flight_metrics
+from sim.metrics import run_metrics
 from sim.runner import PAPER_EE_TARGET_NED_M, RunConfig, RunResult, run
 from sitl.model.presets import PRESETS as VEHICLE_PRESETS
 
@@ -67,15 +72,8 @@ def write_outputs(result: RunResult, out: Path, config: dict, title: str, figure
     """metrics.json, timeseries.csv and the figures: the same files for every way of flying."""
     from gcs.plots import save_timeseries_csv, write_paper_figures
 
-    metrics = flight_metrics(result.record)
-    metrics.update({
-        "rotor_saturation_frac": result.rotor_saturation_frac,
-        "rotor_saturation_after_1s_frac": result.rotor_saturation_after_1s_frac,
-        "sim_time_s": result.sim_time_s,
-        "wall_time_s": result.wall_time_s,
-        "real_time_factor": result.sim_time_s / result.wall_time_s if result.wall_time_s > 0 else None,
-        "config": config,
-    })
+    metrics = run_metrics(result)
+    metrics["config"] = config
     save_timeseries_csv(result.record, out / "timeseries.csv")
     if figures:
         figs = write_paper_figures(result.record, out, title=title)
@@ -199,8 +197,142 @@ def _print_summary(m: dict, out: Path) -> None:
           f"max tilt {m['max_tilt_deg']:.1f} deg, {m['real_time_factor']:.0f}x real time -> {out}")
 
 
+def _progress_bar(total_label: str):
+    """A rich progress bar on a terminal (stderr), else a line per tenth; returns (update, close)."""
+    from rich.console import Console
+
+    console = Console(stderr=True)
+    if not console.is_terminal:
+        state = {"last": -1}
+
+        def update(done: int, total: int) -> None:
+            tenth = done * 10 // max(total, 1)
+            if tenth != state["last"]:
+                state["last"] = tenth
+                print(f"{total_label}: {done}/{total} runs", file=sys.stderr, flush=True)
+
+        return update, lambda: None
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    bar = Progress(TextColumn(f"[bold]{total_label}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                   console=console, transient=True)
+    bar.start()
+    task = bar.add_task("runs", total=None)
+
+    def update(done: int, total: int) -> None:
+        bar.update(task, completed=done, total=total)
+
+    return update, bar.stop
+
+
+def _executor(workers: int | None, ray: str | None):
+    from sim.study import StudyError, open_executor
+
+    if workers is not None and workers < 1:
+        fail(f"--workers must be >= 1, got {workers}")
+    try:
+        return open_executor(workers, ray, ray is not None)
+    except StudyError as e:
+        fail(str(e))
+
+
+@app.command()
+def sweep(
+    study: Annotated[str, typer.Argument(help="Study TOML file, or a bundled name (missions/studies).")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder (created; an unfinished study resumes).")],
+    workers: Annotated[int | None, typer.Option(help="Worker processes (default: every core).")] = None,
+    ray: Annotated[str | None, typer.Option("--ray", help="Run on Ray: a bare --ray starts a local cluster, "
+                                            "--ray ADDRESS joins one (auto, ray://host:10001).")] = None,
+    fmt: Annotated[str, typer.Option("--format", help="Table format: csv | parquet.")] = "csv",
+    fresh: Annotated[bool, typer.Option("--fresh", help="Discard the results already in DIR and start over.")] = False,
+    figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write the summary figures.")] = True,
+) -> None:
+    """Fly a study: every run of its axes, on every core or a Ray cluster, into one resumable table."""
+    from sim.study import StudyError, load_study, replay_command, run_study, worst_runs, write_report, write_table
+
+    if fmt not in ("csv", "parquet"):
+        fail(f"--format must be csv or parquet, got {fmt!r}")
+    try:
+        st = load_study(study)
+    except StudyError as e:
+        fail(str(e))
+    out = prepare_out_dir(out)
+    ex = _executor(workers, ray)
+    update, close = _progress_bar(st.name)
+    t0 = time.perf_counter()
+    interrupted = False
+    try:
+        done = run_study(st, out, ex, fresh=fresh, progress=update)
+    except StudyError as e:
+        close()
+        ex.close()
+        fail(str(e))
+    except KeyboardInterrupt:
+        interrupted = True
+        from sim.study import read_journal
+
+        done = read_journal(out, st)
+    finally:
+        close()
+        ex.close()
+    wall = time.perf_counter() - t0
+    total = len(st.runs())
+    if interrupted:
+        print(f"interrupted: {len(done)}/{total} runs in {out}; run the same command again to resume",
+              file=sys.stderr)
+        raise typer.Exit(130)
+    try:
+        table = write_table(st, done, out, fmt)
+    except StudyError as e:
+        fail(str(e))
+    summary = write_report(st, done, out, figures)
+    metric = summary["metric"]
+    print(f"{st.name}: {total} runs ({summary['failed']} failed) on {ex.name} in {wall:.1f} s -> {table}")
+    print(f"worst by {metric}:")
+    for r in worst_runs(st, done):
+        axes = ", ".join(f"{a}={r[a]}" for a in st.axis_names)
+        print(f"  run {r['run']} ({axes}): {r.get(metric)}   replay: {replay_command(out, r['run'])}")
+
+
+@app.command()
+def replay(
+    study_dir: Annotated[Path, typer.Argument(help="A sweep's output folder.")],
+    run_index: Annotated[int, typer.Option("--run", help="The run to fly again (the table's `run`).")],
+    out: Annotated[Path, typer.Option("--out", help="Output directory (created if missing).")],
+    figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write the PNG figures.")] = True,
+) -> None:
+    """Fly one run of a study again, with its time series and figures."""
+    from sim.study import METRICS, StudyError
+    from sim.study import replay as study_replay
+
+    try:
+        st, cfg, recorded = study_replay(study_dir, run_index)
+    except StudyError as e:
+        fail(str(e))
+    out = prepare_out_dir(out)
+    result = _progress_runner(cfg)
+    config = {"task": "study run", "study": st.name, "run": run_index, "scenario": st.scenario,
+              "values": st.runs()[run_index], "fixed": st.fixed}
+    m = write_outputs(result, out, config, f"{st.name}, run {run_index}", figures)
+    _print_summary(m, out)
+    if recorded is not None:
+        same = all(recorded.get(k) == m.get(k) for k in METRICS)
+        print(f"same metrics as the study's table: {'yes' if same else 'NO'}")
+
+
+def _bare_ray(argv: list[str]) -> list[str]:
+    """`--ray` with no address (last, or followed by another option) means a local cluster."""
+    out = []
+    for i, a in enumerate(argv):
+        if a == "--ray" and (i + 1 == len(argv) or argv[i + 1].startswith("-")):
+            out.append("--ray=local")
+        else:
+            out.append(a)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
-    return run_app(app, "amv-sim", argv)
+    return run_app(app, "amv-sim", _bare_ray(list(sys.argv[1:] if argv is None else argv)))
 
 
 if __name__ == "__main__":
