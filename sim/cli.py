@@ -320,6 +320,54 @@ def replay(
         print(f"same metrics as the study's table: {'yes' if same else 'NO'}")
 
 
+@app.command()
+def tune(
+    spec: Annotated[str, typer.Argument(help="Tuning TOML file, or a bundled name (missions/studies).")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder (created if missing).")],
+    workers: Annotated[int | None, typer.Option(help="Worker processes (default: every core).")] = None,
+    ray: Annotated[str | None, typer.Option("--ray", help="Run on Ray: a bare --ray starts a local cluster, "
+                                            "--ray ADDRESS joins one.")] = None,
+    generations: Annotated[int | None, typer.Option(help="Override the file's number of generations.")] = None,
+) -> None:
+    """Tune gains with CMA-ES over the file's cost; write best.params and a report against the start preset."""
+    from dataclasses import replace as dc_replace
+
+    from sim.tune import TuneError, load_tune, summarise
+    from sim.tune import tune as run_tune
+    from sim.tune import write_outputs as write_tune
+
+    try:
+        sp = load_tune(spec)
+    except TuneError as e:
+        fail(str(e))
+    if generations is not None:
+        if generations < 1:
+            fail(f"--generations must be >= 1, got {generations}")
+        sp = dc_replace(sp, generations=generations)
+    out = prepare_out_dir(out)
+    ex = _executor(workers, ray)
+    print(f"{sp.name}: {len(sp.names)} parameters, {sp.population} candidates x {len(sp.tasks) * len(sp.train)} "
+          f"flights per generation, on {ex.name}", flush=True)
+    try:
+        result = run_tune(sp, ex, log=lambda m: print(m, flush=True))
+    except TuneError as e:
+        fail(str(e))
+    finally:
+        ex.close()
+    path = write_tune(sp, result, out)
+    h = result["holdout"]
+    for label, r in ((sp.start, h["start"]), ("tuned result", h["tuned"])):
+        s = summarise(r["flights"])
+        t1 = s["t_settle_1cm_s"]
+        t2 = s["t_settle_1mm_s"]
+        print(f"held out, {label:12s}: cost {r['cost']:.3f}; t<1cm {t1[0]:.2f}-{t1[1]:.2f} s" if t1 else
+              f"held out, {label:12s}: cost {r['cost']:.3f}; t<1cm never", end="")
+        print(f"; t<1mm {t2[0]:.2f}-{t2[1]:.2f} s" if t2 else "; t<1mm never", end="")
+        print(f" ({s['t1mm_never']} never)" if s["t1mm_never"] else "", end="")
+        print(f"; worst overshoot {s['ee_overshoot_mm_max']:.1f} mm")
+    print(f"-> {path}, {out / 'report.md'} ({result['wall_s']:.0f} s)")
+
+
 def _bare_ray(argv: list[str]) -> list[str]:
     """`--ray` with no address (last, or followed by another option) means a local cluster."""
     out = []
