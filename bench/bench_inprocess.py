@@ -1,7 +1,9 @@
-"""Benchmark: the in-process paper task against MuJoCo-only stepping of the same model.
+"""Benchmark: the in-process paper task against MuJoCo-only stepping of the same model, and the
+start-up of `amv-sim paper ... --no-figures`.
 
-Both are measured in the same run, one after the other, on one core (numpy's BLAS pinned to one
-thread), so machine noise affects both alike. Prints real-time factors and their ratio.
+Each repetition measures every case back to back on one core (numpy's BLAS pinned to one thread),
+so a ratio compares runs seconds apart; the table gives each case's real-time factor and its ratio
+to MuJoCo-only stepping as the median over repetitions with the spread (min..max).
 
     python bench/bench_inprocess.py [--duration S] [--repeat N]
 """
@@ -51,6 +53,26 @@ def closed_loop_rtf(gains: str, inertia: str, state: str, duration_s: float) -> 
     return r.sim_time_s / r.wall_time_s
 
 
+def startup_s(repeat: int) -> tuple[list[float], bool]:
+    """Wall time of `amv-sim paper --duration 0.1 --no-figures` (start-up plus a 0.1 s flight),
+    and whether matplotlib was imported."""
+    import subprocess
+    import sys
+    import tempfile
+
+    code = ("import sys, time; t = time.perf_counter(); from sim.cli import main; "
+            "rc = main(['paper', '--duration', '0.1', '--no-figures', '--out', sys.argv[1]]); "
+            "print('matplotlib' in sys.modules)")
+    times, mpl = [], False
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(repeat):
+            t = time.perf_counter()
+            r = subprocess.run([sys.executable, "-c", code, tmp], capture_output=True, text=True, check=True)
+            times.append(time.perf_counter() - t)
+            mpl = mpl or r.stdout.strip().endswith("True")
+    return times, mpl
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds per measurement")
@@ -62,18 +84,24 @@ def main() -> None:
         ("paper task, paper gains, truth", lambda: closed_loop_rtf("paper", "paper", "truth", a.duration)),
         ("paper task, tuned, realistic, estimated", lambda: closed_loop_rtf("tuned", "realistic", "estimated", a.duration)),
     ]
-    results = {}
+    results: dict[str, list[float]] = {}
+    ratios: dict[str, list[float]] = {}
     for _ in range(a.repeat):  # interleave the cases so drift hits all of them
-        for name, fn in cases:
-            results.setdefault(name, []).append(fn())
-    base = statistics.median(results[cases[0][0]])
-    print(f"{'case':44s} {'RTF median':>10s} {'min':>8s} {'max':>8s} {'vs mujoco':>10s}")
+        rep = {name: fn() for name, fn in cases}
+        for name, v in rep.items():
+            results.setdefault(name, []).append(v)
+            ratios.setdefault(name, []).append(v / rep[cases[0][0]])
+    print(f"{a.repeat} repetitions of {a.duration:g} s; load average now {os.getloadavg()[0]:.2f}")
+    print(f"{'case':44s} {'RTF median':>10s} {'min':>8s} {'max':>8s}   {'vs mujoco: median (min..max)':>28s}")
     for name, vals in results.items():
-        med = statistics.median(vals)
-        print(f"{name:44s} {med:10.1f} {min(vals):8.1f} {max(vals):8.1f} {med / base:10.3f}")
-    target = statistics.median(results[cases[2][0]])
-    print(f"in-process paper task: {target:.1f}x real time (target >= 30x on one core): "
-          f"{'PASS' if target >= 30 else 'BELOW TARGET'}")
+        r = ratios[name]
+        print(f"{name:44s} {statistics.median(vals):10.1f} {min(vals):8.1f} {max(vals):8.1f}   "
+              f"{statistics.median(r):10.3f} ({min(r):.3f}..{max(r):.3f})")
+    r = statistics.median(ratios[cases[2][0]])
+    print(f"in-process paper task / mujoco only = {r:.3f} (target >= 0.30): {'PASS' if r >= 0.30 else 'BELOW TARGET'}")
+    times, mpl = startup_s(a.repeat)
+    print(f"amv-sim paper --duration 0.1 --no-figures: {statistics.median(times):.2f} s "
+          f"({min(times):.2f}..{max(times):.2f}); matplotlib imported: {'yes' if mpl else 'no'}")
 
 
 if __name__ == "__main__":
