@@ -2,7 +2,7 @@
 
     amv-sitl [--instance I] [--speed-factor F | --lockstep-max] [--scenario FILE] [--viewer]
              [--seed N] [--gains G] [--state S] [--duration S --out DIR]
-             [--signing KEYFILE [--unsigned-link api]]
+             [--signing KEYFILE [--unsigned-link api]] [--lockstep-wait W]
              [--companion [--fc-latency-ms MS] [--fc-jitter-ms MS] [--fc-loss P]]
 
 `--companion` is the deployment with a companion computer, as three processes: the plant with the
@@ -44,6 +44,7 @@ import numpy as np
 import typer
 
 from clitools import fail, run_app
+from mavlink_dialect.lockstep import WAIT_POLICIES
 
 SIM_BASE_PORT = 4560
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
@@ -145,6 +146,8 @@ def main_command(
     fc_latency_ms: Annotated[float | None, typer.Option(help="--companion: added FC-link latency (ms).")] = None,
     fc_jitter_ms: Annotated[float | None, typer.Option(help="--companion: added FC-link jitter (ms).")] = None,
     fc_loss: Annotated[float | None, typer.Option(help="--companion: FC-link datagram loss (0..1).")] = None,
+    lockstep_wait: Annotated[str, typer.Option(help="How both processes wait for each other: adaptive | spin | "
+                                                    "block.")] = "adaptive",
 ) -> None:
     """Run plant and autopilot as two processes on the PX4 simulator MAVLink API."""
     from sim.cli import prepare_out_dir
@@ -152,6 +155,8 @@ def main_command(
 
     if not (0 <= instance <= 9):
         fail(f"--instance must be 0..9, got {instance}")
+    if lockstep_wait not in WAIT_POLICIES:
+        fail(f"unknown --lockstep-wait {lockstep_wait!r} (choose from {', '.join(WAIT_POLICIES)})")
     if not lockstep_max and not (math.isfinite(speed_factor) and speed_factor > 0):
         fail(f"--speed-factor must be positive, got {speed_factor}")
     if duration is not None and not (math.isfinite(duration) and duration > 0):
@@ -224,6 +229,8 @@ def main_command(
     # Loss timeouts in sensor time, scaled as PX4's rcS does; lockstep-max has no fixed factor,
     # so it is given the highest it reaches here (about 30x).
     ap_argv += ["--speed-factor", "30" if lockstep_max else repr(speed_factor)]
+    plant_argv += ["--lockstep-wait", lockstep_wait]
+    ap_argv += ["--lockstep-wait", lockstep_wait]
     if seed is not None:
         plant_argv += ["--seed", str(seed)]
     if viewer:
