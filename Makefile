@@ -29,6 +29,7 @@ bench: setup
 	$(BIN)/python bench/bench_inprocess.py
 	$(BIN)/python bench/bench_sitl.py
 	$(BIN)/python bench/bench_signing.py
+	$(BIN)/python bench/bench_sweep.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache

@@ -422,8 +422,12 @@ class RayExecutor(Executor):
             kwargs["num_cpus"] = workers
         else:
             kwargs["address"] = address
+        import warnings
+
         try:
-            ray.init(**kwargs)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # Ray's own warnings: the error below says what failed
+                ray.init(**kwargs)
         except Exception as e:  # an unreachable address, a refused connection: say so
             raise StudyError(f"cannot start or join the Ray cluster ({type(e).__name__}: {e})") from None
         self.workers = int(ray.cluster_resources().get("CPU", workers))

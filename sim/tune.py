@@ -14,7 +14,9 @@ A tuning file (TOML, missions/studies/tune_estimated.toml):
     name = "tune_estimated"
     scenario = "tuned_estimated"      # base scenario (vehicle, state source, gains preset)
     duration_s = 20.0
-    start = "tuned"                   # the starting point and the comparison preset
+    start = "tuned"                   # the comparison preset, and the starting point...
+    [start_set]                       # ...with these tuned parameters moved (optional)
+    POS_VEL_FF = 0.0
     [parameters]                      # NAME = [low, high]: the search space (floats only)
     POS_X_P = [3.0, 12.0]
     [tie]                             # NAME = "-OTHER" | "OTHER": follows another parameter
@@ -70,8 +72,8 @@ from sim.study import FIELDS, Executor, StudyError, parse_study
 
 COST_WEIGHTS = {"t_settle_1cm_s": 1.0, "t_settle_1mm_s": 0.2, "ee_overshoot_mm": 0.1, "max_tilt_deg": 0.2,
                 "ee_pos_err_mean_last_mm": 1.0, "rotor_saturation_after_1s_frac": 100.0, "robustness": 0.5}
-_TOP = {"name", "description", "scenario", "duration_s", "start", "parameters", "tie", "task", "train", "holdout",
-        "cost", "optimizer", "window_s"}
+_TOP = {"name", "description", "scenario", "duration_s", "start", "start_set", "parameters", "tie", "task", "train",
+        "holdout", "cost", "optimizer", "window_s"}
 
 
 class TuneError(StudyError):
@@ -92,6 +94,7 @@ class TuneSpec:
     name: str
     scenario: str
     start: str
+    start_set: dict[str, float]
     bounds: dict[str, tuple[float, float]]
     ties: dict[str, tuple[str, float]]  # name -> (source, sign)
     tasks: tuple[Task, ...]
@@ -187,8 +190,15 @@ def parse_tune(doc: dict, path: Path = Path("tune.toml"), text: str = "") -> Tun
             raise TuneError(f"{where}: [cost] unknown weight {k!r} (weights: {', '.join(COST_WEIGHTS)})")
         weights[k] = float(v)
     opt = doc.get("optimizer", {})
+    start_set = {}
+    for name, v in doc.get("start_set", {}).items():
+        if name not in bounds:
+            raise TuneError(f"{where}: [start_set] {name} is not a tuned parameter")
+        if not (isinstance(v, (int, float)) and bounds[name][0] <= v <= bounds[name][1]):
+            raise TuneError(f"{where}: [start_set] {name} must be a number within its bounds")
+        start_set[name] = float(v)
     spec = TuneSpec(path=path, name=str(doc.get("name", path.stem)), scenario=str(doc["scenario"]), start=start,
-                    bounds=bounds, ties=ties, tasks=tuple(tasks),
+                    start_set=start_set, bounds=bounds, ties=ties, tasks=tuple(tasks),
                     train=_conditions(doc.get("train", {}), f"{where}: [train]"),
                     holdout=_conditions(doc.get("holdout", {"seeds": [100, 101, 102, 103]}), f"{where}: [holdout]"),
                     weights=weights, generations=int(opt.get("generations", 6)),
@@ -199,7 +209,7 @@ def parse_tune(doc: dict, path: Path = Path("tune.toml"), text: str = "") -> Tun
         raise TuneError(f"{where}: [optimizer] needs generations >= 1, population >= 4, 0 < sigma <= 1")
     start_params = ParamStore(start)
     for name, (lo, hi) in bounds.items():
-        if not lo <= start_params[name] <= hi:
+        if name not in start_set and not lo <= start_params[name] <= hi:
             raise TuneError(f"{where}: the {start} value of {name} ({start_params[name]:g}) is outside its bounds")
     parse_study(_study_doc(spec, spec.tasks[0], spec.train[0], {}), path)  # the base scenario and fields check
     return spec
@@ -286,7 +296,8 @@ def tune(spec: TuneSpec, executor: Executor, log: Callable[[str], None] = print)
     lo = np.array([spec.bounds[n][0] for n in names])
     hi = np.array([spec.bounds[n][1] for n in names])
     start = ParamStore(spec.start)
-    x0 = np.array([(start[n] - lo[i]) / (hi[i] - lo[i]) for i, n in enumerate(names)])
+    first = {n: spec.start_set.get(n, start[n]) for n in names}
+    x0 = np.array([(first[n] - lo[i]) / (hi[i] - lo[i]) for i, n in enumerate(names)])
     opt = CMA(mean=x0, sigma=spec.sigma, bounds=np.array([[0.0, 1.0]] * len(names)), seed=spec.seed,
               population_size=spec.population)
 
@@ -297,7 +308,8 @@ def tune(spec: TuneSpec, executor: Executor, log: Callable[[str], None] = print)
     incumbent = evaluate(spec, executor, [params_of(x0)], spec.train)[0]
     history = [{"generation": 0, "candidates": [incumbent]}]
     best = incumbent
-    log(f"start ({spec.start}): cost {incumbent['cost']:.3f}")
+    log(f"start ({spec.start}{' with ' + ', '.join(f'{k} {v:g}' for k, v in spec.start_set.items()) if spec.start_set else ''}): "
+        f"cost {incumbent['cost']:.3f}")
     for g in range(1, spec.generations + 1):
         zs = [opt.ask() for _ in range(opt.population_size)]
         cands = [params_of(z) for z in zs]
@@ -309,8 +321,8 @@ def tune(spec: TuneSpec, executor: Executor, log: Callable[[str], None] = print)
             best = gbest
         log(f"generation {g}/{spec.generations}: best {gbest['cost']:.3f}, so far {best['cost']:.3f} "
             f"({time.perf_counter() - t0:.0f} s)")
-    start_params = {n: start[n] for n in names} | {n: start[n] for n in spec.ties}
-    held = evaluate(spec, executor, [start_params, best["params"]], spec.holdout)
+    preset = {n: start[n] for n in names} | {n: start[n] for n in spec.ties}  # the preset itself
+    held = evaluate(spec, executor, [preset, best["params"]], spec.holdout)
     return {"history": history, "best": best, "holdout": {"start": held[0], "tuned": held[1]},
             "wall_s": time.perf_counter() - t0}
 
@@ -343,7 +355,9 @@ def write_outputs(spec: TuneSpec, result: dict[str, Any], out: Path) -> Path:
     def rng(x):
         return "never" if x is None else f"{x[0]:.2f}-{x[1]:.2f} s"
 
-    lines = [f"# {spec.name}: CMA-ES from `{spec.start}`, {spec.generations} generations of {spec.population}",
+    moved = ", ".join(f"{k} = {v:g}" for k, v in spec.start_set.items())
+    lines = [f"# {spec.name}: CMA-ES from `{spec.start}`{' with ' + moved if moved else ''}, "
+             f"{spec.generations} generations of {spec.population}",
              "", f"Held-out conditions: {len(spec.holdout)} (seeds x payloads) x {len(spec.tasks)} task(s) "
              f"({', '.join(t.name for t in spec.tasks)}).", "",
              f"| | cost (mean + {spec.weights['robustness']:g} x worst) | mean flight cost | t<1cm | t<1mm | "

@@ -82,6 +82,17 @@ population = 4
     assert "| tuned result |" in (out / "report.md").read_text()
 
 
+def test_the_search_starts_from_start_set_but_the_comparison_is_the_preset():
+    spec = parse_tune({**TINY, "start_set": {"POS_X_P": 4.0}, "optimizer": {"generations": 1, "population": 4}})
+    ex = PoolExecutor(1)
+    try:
+        result = tune(spec, ex, log=lambda m: None)
+    finally:
+        ex.close()
+    assert result["history"][0]["candidates"][0]["params"]["POS_X_P"] == 4.0
+    assert result["holdout"]["start"]["params"]["POS_X_P"] == ParamStore("tuned")["POS_X_P"]
+
+
 def test_candidate_values_are_what_a_params_file_stores():
     spec = parse_tune(TINY)
     p = candidate_params(spec, {"POS_X_P": 6.123456789, "CLIK_K_POS": 2.0})
@@ -110,6 +121,8 @@ def test_cost_counts_never_settling_as_twice_the_flight_and_weights_saturation()
     ({"train": {"seeds": [-1]}}, "seeds must be"),
     ({"cost": {"beauty": 1.0}}, "unknown weight"),
     ({"optimizer": {"population": 3}}, "population >= 4"),
+    ({"start_set": {"POS_Z_P": 9.0}}, "[start_set] POS_Z_P is not a tuned parameter"),
+    ({"start_set": {"POS_X_P": 99.0}}, "within its bounds"),
     ({"task": [{"set": {"colour": 1}}]}, "unknown field 'colour'"),
 ])
 def test_bad_tuning_files_are_refused_with_a_reason(change, words):
