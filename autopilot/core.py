@@ -15,6 +15,7 @@ time, timeout and stale checks), whatever the state source: that is what SYS_STA
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from autopilot.control.attitude import YawPid, rate_setpoint, roll_pitch_pd, wrap_pi
 from autopilot.control.clik import Clik, ee_state
@@ -155,12 +156,18 @@ class ReferenceShell:
 
 
 class PositionShell:
+    """Eqs. (17), (18). The velocity feed-forward is POS_VEL_FF on body-position paths and
+    CLIK_VEL_FF on the CLIK rate in end-effector mode (the tuned preset feeds only the former)."""
+
     def __init__(self, bus: Bus, params: ParamStore):
         self.bus = bus
         self.pid = PositionPid(self.gains(params))
+        self.configure(params)
 
     def configure(self, params: ParamStore) -> None:
-        self.pid.g = self.gains(params)
+        self.gains_body = self.gains(params)
+        self.gains_ee = replace(self.gains_body, vel_ff=params["CLIK_VEL_FF"])
+        self.pid.g = self.gains_body
 
     @staticmethod
     def gains(params: ParamStore) -> PositionGains:
@@ -182,6 +189,8 @@ class PositionShell:
             return
         if st is None or ref is None:
             return
+        # end-effector mode as ReferenceShell decides it: an arm and no body-position target
+        self.pid.g = self.gains_ee if bus.position_target is None and bus.joints is not None else self.gains_body
         d = self.pid.update(st.pos_ned_m, st.vel_ned_m_s, st.acc_ned_m_s2, st.yaw_rad, st.roll_rad,
                             st.pitch_rad, ref.pos_ned_m, ref.vel_ned_m_s, dt_s)
         bus.attitude_sp = AttitudeSetpoint(now_us, d.roll_rad, d.pitch_rad, ref.yaw_rad, d.thrust_n)

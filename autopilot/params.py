@@ -85,7 +85,7 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("POS_Z_I", 0.1, "1/s", 0.0, 10, "Height integral gain Ki", "position"),
     _f("POS_Z_D", 5.0, "s", 0.0, 100, "Height velocity gain Kd", "position"),
     _f("POS_Z_DD", 1.0, "s^2", 0.0, 100, "Height acceleration gain Kdd (solved implicitly)", "position"),
-    _f("POS_VEL_FF", 0.0, "", 0.0, 1.0, "Velocity feed-forward of the CLIK reference (0 = paper)", "position"),
+    _f("POS_VEL_FF", 0.0, "", 0.0, 1.0, "Velocity feed-forward of body-position paths (0 = paper)", "position"),
     _f("POS_I_WIN_M", 0.0, "m", 0.0, 10, "Integrate only within this error (0 = always)", "position"),
     _f("POS_I_VREF", 0.0, "m/s", 0.0, 10, "Integrate only while the reference is slower (0 = always)", "position"),
     _f("POS_I_LIM", 5.0, "m s", 0.0, 100, "Integrator clamp per axis", "position"),
@@ -101,6 +101,7 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("CLIK_K_ATT", 1.0, "1/s", 0.0, 100, "CLIK gain on the end-effector attitude error", "clik"),
     _f("CLIK_PINV_TOL", 1e-6, "", 1e-12, 0.1, "Pseudo-inverse cut-off, relative to the largest singular value", "clik"),
     _f("CLIK_SPEED_MAX", 0.0, "m/s", 0.0, 10, "End-effector path speed limit (0 = step target)", "clik"),
+    _f("CLIK_VEL_FF", 0.0, "", 0.0, 1.0, "Position loop feed-forward of the CLIK rate (0 = paper)", "clik"),
     # Commander and navigator (PX4 names; defaults sized for an indoor lab, not PX4's open field).
     _i("MAV_SYS_ID", 1, "", 1, 250, "MAVLink system id (instance + 1 in SITL)", "commander"),
     _i("SYS_AUTOSTART", 4001, "", 0, 9999999, "Airframe id reported to ground stations (4001 = quad X)", "commander"),
@@ -155,10 +156,16 @@ DEFS_BY_NAME: dict[str, ParamDef] = {d.name: d for d in PARAM_DEFS}
 #   rotor-lag pole at 50 rad/s; yaw likewise on Izz (tau_z = -U_yaw, so Kp < 0 as in the paper).
 # - feed-forward of the arm's gravity moment (attitude) and of joint gravity (joints) remove the
 #   trim the paper leaves to the integrators and the joint sag behind its 2.5e-3 rad floor.
-# - position: wn ~ 2.4 rad/s, zeta ~ 0.7, velocity feed-forward of the CLIK reference; Kdd off
-#   (the fast attitude loop makes it unnecessary); the integrators run only while the reference
-#   is at rest (< 1 cm/s), so they do not wind up during an approach but still remove a steady
-#   disturbance (wind, payload) however large its error.
+# - position: horizontal wn ~ 2.4 rad/s, zeta ~ 0.7; height stiffer (wn ~ 3.7 rad/s, zeta ~ 0.9)
+#   with a slower integrator; Kdd off (the fast attitude loop makes it unnecessary); the
+#   integrators run only while the reference is at rest (< 1 cm/s), so they do not wind up during
+#   an approach but still remove a steady disturbance (wind, payload) however large its error.
+#   Velocity feed-forward on body-position paths (takeoff, reposition, missions), none of the
+#   CLIK rate in end-effector mode: feeding the CLIK rate forward overshot 0.3 m EE steps by
+#   85 mm (the rate follows the body's tilt through eq. (14), so the feed-forward pushes the body
+#   on past the path); without it the worst of the ee_steps study (missions/studies) is below
+#   10 mm and the paper task settles sooner. The height integrator at 0.5 wound up on the lag
+#   left when a vertical path stopped (25 mm overshoot).
 # - CLIK: the target is approached on a minimum-jerk path at <= 0.5 m/s (peak tilt ~2 deg
 #   instead of ~22 deg for a step), and K = 3 1/s pulls the reference onto that path.
 TUNED: dict[str, float] = {
@@ -173,11 +180,12 @@ TUNED: dict[str, float] = {
     "POS_XY_I": 0.5,
     "POS_XY_D": 0.6,
     "POS_XY_DD": 0.0,
-    "POS_Z_P": 8.0,
-    "POS_Z_I": 0.5,
-    "POS_Z_D": 0.55,
+    "POS_Z_P": 14.0,
+    "POS_Z_I": 0.2,
+    "POS_Z_D": 0.5,
     "POS_Z_DD": 0.0,
     "POS_VEL_FF": 1.0,
+    "CLIK_VEL_FF": 0.0,
     "POS_I_VREF": 0.01,
     "JNT_GFF": 1,
     "CLIK_K_POS": 3.0,

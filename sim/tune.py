@@ -16,7 +16,7 @@ A tuning file (TOML, missions/studies/tune_estimated.toml):
     duration_s = 20.0
     start = "tuned"                   # the comparison preset, and the starting point...
     [start_set]                       # ...with these tuned parameters moved (optional)
-    POS_VEL_FF = 0.0
+    CLIK_VEL_FF = 0.0
     [parameters]                      # NAME = [low, high]: the search space (floats only)
     POS_X_P = [3.0, 12.0]
     [tie]                             # NAME = "-OTHER" | "OTHER": follows another parameter

@@ -33,7 +33,7 @@ from autopilot.mavlink.param_service import (
     to_float32,
     wire_to_int32,
 )
-from autopilot.params import PARAM_DEFS, ParamDef, ParamStore
+from autopilot.params import PARAM_DEFS, TUNED, ParamDef, ParamStore
 from mavlink_dialect import Codec, mavlink
 
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
@@ -274,7 +274,7 @@ def test_out_of_range_rejected_old_value_error_and_statustext(link, store, chang
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
 def test_non_finite_rejected(link, store, changes, value):
     out = link.set("POS_Z_P", value)
-    text = _assert_rejected(out, store, changes, "POS_Z_P", 8.0, PARAM_ERROR_VALUE_OUT_OF_RANGE)
+    text = _assert_rejected(out, store, changes, "POS_Z_P", TUNED["POS_Z_P"], PARAM_ERROR_VALUE_OUT_OF_RANGE)
     assert "not finite" in text
 
 
