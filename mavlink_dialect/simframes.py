@@ -11,8 +11,8 @@ messages reads both alike.
 The wire format is the `Codec`'s, byte for byte: MAVLink 2, unsigned, trailing zero bytes of
 the payload dropped, the Codec's sequence counter and ids (tests/mavlink_dialect check the two
 produce identical frames and fields). Whenever the Codec would do something else (it signs its
-frames), or the bytes are not a complete unsigned MAVLink 2 frame of a fast type with a good CRC,
-the Codec does the work: it also keeps its partial frames and its resynchronisation after
+frames, or checks signatures on what it receives), or the bytes are not a complete unsigned
+MAVLink 2 frame of a fast type with a good CRC, the Codec does the work: it also keeps its partial frames and its resynchronisation after
 garbage, so the robustness is the Codec's; while it holds a partial frame, every byte goes to it.
 """
 
@@ -124,6 +124,8 @@ class SimFrames:
         """Messages completed by `data`, in order: fast types as their named tuples, the rest as
         the Codec returns them."""
         codec = self.codec
+        if getattr(codec, "signing", False):  # a signing link checks every frame: all of it is the Codec's
+            return self._to_codec(data)
         if self._codec_holds:
             if codec.stats()["pending_bytes"]:
                 return self._to_codec(data)

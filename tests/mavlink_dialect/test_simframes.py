@@ -149,3 +149,16 @@ def test_ignored_ids_are_checked_and_skipped_on_the_fast_path_too():
     sensor = tx.packer(M.MAVLINK_MSG_ID_HIL_SENSOR)(1, 0, 0, -9.8, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 63, 0)
     got = rx.parse(joints + sensor)
     assert [m.get_type() for m in got] == ["HIL_SENSOR"] and rx.codec.ignored == 1
+
+
+def test_a_link_that_checks_signatures_leaves_every_frame_to_the_codec():
+    """With signing on (issue 11's Codec.enable_signing) an unsigned fast frame is the Codec's to
+    refuse: the fast path never lets it through."""
+    state = M.MAVLinkSigning()
+    state.secret_key = bytes(range(32))
+    rx = Codec(255, 0)
+    rx.enable_signing(state, 0)  # unsigned frames are refused
+    fast = SimFrames(rx, FAST)
+    frame = SimFrames(Codec(1, 200), FAST).packer(M.MAVLINK_MSG_ID_HIL_SENSOR)(
+        1, 0, 0, -9.8, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 63, 0)
+    assert fast.parse(frame) == [] and fast.fast_parsed == 0
