@@ -61,12 +61,18 @@ def two_process(scenario: str, duration_s: float, instance: int, plant_args: lis
 
 
 def lockstep_rtf(scenario: str, duration_s: float, instance: int, policy: str) -> float:
+    """The plant's in-flight real-time factor; another instance if this one's ports are taken
+    (other work on the machine may be using them)."""
     wait = ["--lockstep-wait", policy]
-    plant_out, _ = two_process(scenario, duration_s, instance, ["--lockstep-max", *wait], wait)
-    m = re.search(r"([0-9.]+)x real time in flight", plant_out)
-    if not m:
-        raise RuntimeError(f"no real-time factor in the plant's output:\n{plant_out}")
-    return float(m.group(1))
+    for inst in [instance, *(i for i in range(3, 10) if i != instance)]:
+        plant_out, _ = two_process(scenario, duration_s, inst, ["--lockstep-max", *wait], wait)
+        if "is busy" in plant_out:
+            continue
+        m = re.search(r"([0-9.]+)x real time in flight", plant_out)
+        if not m:
+            raise RuntimeError(f"no real-time factor in the plant's output:\n{plant_out}")
+        return float(m.group(1))
+    raise RuntimeError("no free simulator instance among 3..9")
 
 
 class Hog:

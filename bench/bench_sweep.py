@@ -25,7 +25,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from sim.study import PoolExecutor, parse_study, run_study, write_table  # noqa: E402
 
 
-def sweep(runs: int, duration_s: float, workers: int, out: Path) -> tuple[float, float]:
+def sweep(runs: int, duration_s: float, workers: int, out: Path) -> tuple[float, float, float]:
     doc = {"name": "bench", "scenario": "tuned_estimated", "duration_s": duration_s,
            "axis": [{"field": "seed", "values": list(range(runs))}]}
     study = parse_study(doc, text=f"bench {runs} {duration_s}")
@@ -38,8 +38,10 @@ def sweep(runs: int, duration_s: float, workers: int, out: Path) -> tuple[float,
         ex.close()
     wall = time.perf_counter() - t0
     with open(out / "timing.csv") as f:
-        flights = sum(float(r["flight_wall_s"]) for r in csv.DictReader(f))
-    return wall, flights
+        rows = list(csv.DictReader(f))
+    flights = sum(float(r["flight_wall_s"]) for r in rows)
+    in_flight = sum(float(r["run_wall_s"]) for r in rows) / wall  # runs going on at once, on average
+    return wall, flights, in_flight
 
 
 def main() -> None:
@@ -48,11 +50,13 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=5.0, help="simulated seconds per run")
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
-    speedups, overheads, tput1, tput2 = [], [], [], []
+    speedups, overheads, tput1, tput2, conc = [], [], [], [], []
+    load0 = os.getloadavg()[0]
     for rep in range(a.repeat):
         with tempfile.TemporaryDirectory() as tmp:
-            w1, f1 = sweep(a.runs, a.duration, 1, Path(tmp) / "one")
-            w2, _ = sweep(a.runs, a.duration, 2, Path(tmp) / "two")
+            w1, f1, _ = sweep(a.runs, a.duration, 1, Path(tmp) / "one")
+            w2, _, c2 = sweep(a.runs, a.duration, 2, Path(tmp) / "two")
+        conc.append(c2)
         tput1.append(a.runs / w1)
         tput2.append(a.runs / w2)
         speedups.append(w1 / w2)
@@ -64,9 +68,10 @@ def main() -> None:
         return f"{f.format(statistics.median(v))} ({f.format(min(v))}..{f.format(max(v))})"
 
     print(f"{a.repeat} repetitions of {a.runs} runs x {a.duration:g} s (tuned_estimated); "
-          f"load average now {os.getloadavg()[0]:.2f}")
+          f"load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after (other processes share the cores)")
     print(f"throughput, 1 worker:  {s(tput1)} runs/s")
     print(f"throughput, 2 workers: {s(tput2)} runs/s")
+    print(f"2 workers: runs in flight at once (sum of run times / wall time): {s(conc)}")
     med = statistics.median(speedups)
     print(f"2 workers / 1 worker: {s(speedups)} (target >= 1.7): {'PASS' if med >= 1.7 else 'BELOW TARGET'}")
     ov = statistics.median(overheads)
