@@ -61,4 +61,5 @@ class WaitPolicy:
             self._backoff = min(self._backoff * 2, MAX_BACKOFF_WAITS)
 
     def summary(self) -> str:
-        return f"{self.mode} wait: {self.spins_ok} spins caught the message, {self.spins_failed} ran out, {self.blocked} blocked"
+        return (f"{self.mode} wait: {self.spins_ok} spins caught the message, {self.spins_failed} ran out, "
+                f"{self.blocked} blocked")

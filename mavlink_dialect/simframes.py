@@ -12,8 +12,9 @@ The wire format is the `Codec`'s, byte for byte: MAVLink 2, unsigned, trailing z
 the payload dropped, the Codec's sequence counter and ids (tests/mavlink_dialect check the two
 produce identical frames and fields). Whenever the Codec would do something else (it signs its
 frames, or checks signatures on what it receives), or the bytes are not a complete unsigned
-MAVLink 2 frame of a fast type with a good CRC, the Codec does the work: it also keeps its partial frames and its resynchronisation after
-garbage, so the robustness is the Codec's; while it holds a partial frame, every byte goes to it.
+MAVLink 2 frame of a fast type with a good CRC, the Codec does the work: it also keeps its
+partial frames and its resynchronisation after garbage, so the robustness is the Codec's; while
+it holds a partial frame, every byte goes to it.
 """
 
 from __future__ import annotations

@@ -173,6 +173,9 @@ def parse_tune(doc: dict, path: Path = Path("tune.toml"), text: str = "") -> Tun
         s = str(src).lstrip("-")
         if name not in DEFS_BY_NAME or s not in bounds:
             raise TuneError(f"{where}: [tie] {name} = {src!r} must tie a parameter to a tuned one")
+        d = DEFS_BY_NAME[name]
+        if not all(d.min <= sign * b <= d.max for b in bounds[s]):
+            raise TuneError(f"{where}: [tie] {name} = {src!r} leaves [{d.min:g}, {d.max:g}] within {s}'s bounds")
         ties[name] = (s, sign)
     tasks = []
     for i, t in enumerate(doc.get("task", [{"name": "scenario"}])):
@@ -230,7 +233,10 @@ def candidate_params(spec: TuneSpec, x: dict[str, float]) -> dict[str, float]:
     out = {k: shortest_float32_decimal(v) for k, v in x.items()}
     for name, (src, sign) in spec.ties.items():
         out[name] = sign * out[src]
-    ParamStore(spec.start, out)  # in range, or ParamError
+    try:
+        ParamStore(spec.start, out)
+    except ParamError as e:  # the bounds and ties are checked when the file is read: a bug if it happens
+        raise TuneError(f"candidate out of range: {e}") from None
     return out
 
 

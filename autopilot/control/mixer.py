@@ -77,13 +77,16 @@ class Mixer:
         if not (math.isfinite(tau_x) and math.isfinite(tau_y) and math.isfinite(tau_z)):
             tau_x = tau_y = tau_z = 0.0
         b0, b1, b2, b3 = thrust * t0, thrust * t1, thrust * t2, thrust * t3
-        r0, r1, r2, r3 = tau_x * x0 + tau_y * y0, tau_x * x1 + tau_y * y1, tau_x * x2 + tau_y * y2, tau_x * x3 + tau_y * y3
+        r0, r1 = tau_x * x0 + tau_y * y0, tau_x * x1 + tau_y * y1
+        r2, r3 = tau_x * x2 + tau_y * y2, tau_x * x3 + tau_y * y3
         s_rp = _fit4(b0, b1, b2, b3, r0, r1, r2, r3, f_max)
         b0, b1, b2, b3 = b0 + s_rp * r0, b1 + s_rp * r1, b2 + s_rp * r2, b3 + s_rp * r3
         w0, w1, w2, w3 = tau_z * z0, tau_z * z1, tau_z * z2, tau_z * z3
         s_yaw = _fit4(b0, b1, b2, b3, w0, w1, w2, w3, f_max)
         inv = 1.0 / f_max
-        u0, u1, u2, u3 = (b0 + s_yaw * w0) * inv, (b1 + s_yaw * w1) * inv, (b2 + s_yaw * w2) * inv, (b3 + s_yaw * w3) * inv
-        return Allocation((0.0 if u0 < 0.0 else (1.0 if u0 > 1.0 else u0), 0.0 if u1 < 0.0 else (1.0 if u1 > 1.0 else u1),
-                           0.0 if u2 < 0.0 else (1.0 if u2 > 1.0 else u2), 0.0 if u3 < 0.0 else (1.0 if u3 > 1.0 else u3)),
-                          thrust_sat, s_rp, s_yaw)
+        u0, u1 = (b0 + s_yaw * w0) * inv, (b1 + s_yaw * w1) * inv
+        u2, u3 = (b2 + s_yaw * w2) * inv, (b3 + s_yaw * w3) * inv
+        return Allocation((0.0 if u0 < 0.0 else (1.0 if u0 > 1.0 else u0),
+                           0.0 if u1 < 0.0 else (1.0 if u1 > 1.0 else u1),
+                           0.0 if u2 < 0.0 else (1.0 if u2 > 1.0 else u2),
+                           0.0 if u3 < 0.0 else (1.0 if u3 > 1.0 else u3)), thrust_sat, s_rp, s_yaw)
