@@ -160,12 +160,13 @@ DEFS_BY_NAME: dict[str, ParamDef] = {d.name: d for d in PARAM_DEFS}
 #   with a slower integrator; Kdd off (the fast attitude loop makes it unnecessary); the
 #   integrators run only while the reference is at rest (< 1 cm/s), so they do not wind up during
 #   an approach but still remove a steady disturbance (wind, payload) however large its error.
-#   Velocity feed-forward on body-position paths (takeoff, reposition, missions), none of the
-#   CLIK rate in end-effector mode: feeding the CLIK rate forward overshot 0.3 m EE steps by
-#   85 mm (the rate follows the body's tilt through eq. (14), so the feed-forward pushes the body
-#   on past the path); without it the worst of the ee_steps study (missions/studies) is below
-#   10 mm and the paper task settles sooner. The height integrator at 0.5 wound up on the lag
-#   left when a vertical path stopped (25 mm overshoot).
+#   Full velocity feed-forward on body-position paths (takeoff, reposition, missions), a quarter
+#   of the CLIK rate in end-effector mode: feeding the whole CLIK rate forward overshot 0.3 m EE
+#   steps by 85 mm (the rate follows the body's tilt through eq. (14), so the feed-forward pushes
+#   the body on past the path); none at all leaves a lag behind slowly moving (streamed) targets
+#   that the gated integrators then wind up on. 0.25 is what `amv-sim tune tune_estimated` found
+#   (0.244); the worst of the ee_steps study (missions/studies) is below 10 mm. The height
+#   integrator at 0.5 wound up on the lag left when a vertical path stopped (25 mm overshoot).
 # - CLIK: the target is approached on a minimum-jerk path at <= 0.5 m/s (peak tilt ~2 deg
 #   instead of ~22 deg for a step), and K = 3 1/s pulls the reference onto that path.
 TUNED: dict[str, float] = {
@@ -185,7 +186,7 @@ TUNED: dict[str, float] = {
     "POS_Z_D": 0.5,
     "POS_Z_DD": 0.0,
     "POS_VEL_FF": 1.0,
-    "CLIK_VEL_FF": 0.0,
+    "CLIK_VEL_FF": 0.25,
     "POS_I_VREF": 0.01,
     "JNT_GFF": 1,
     "CLIK_K_POS": 3.0,

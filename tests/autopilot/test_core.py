@@ -218,8 +218,9 @@ def test_single_nan_state_sample_does_not_leave_a_permanent_tilt_demand():
 
 def test_velocity_feed_forward_is_pos_vel_ff_on_body_paths_and_clik_vel_ff_in_end_effector_mode():
     """Decision (autopilot/params.py TUNED, PositionShell): the position loop feeds forward the
-    body path's velocity (POS_VEL_FF) but not the CLIK rate (CLIK_VEL_FF), which follows the
-    body's tilt through eq. (14) and made 0.3 m EE steps overshoot by 85 mm."""
+    body path's velocity with POS_VEL_FF and the CLIK rate with CLIK_VEL_FF (a quarter in
+    `tuned`: the whole rate follows the body's tilt through eq. (14) and made 0.3 m EE steps
+    overshoot by 85 mm)."""
     core = FlightCore(ParamStore("tuned"), "truth")
     core.arm()
     clock = iter(range(0, 10**9, STEP_US))
@@ -233,7 +234,7 @@ def test_velocity_feed_forward_is_pos_vel_ff_on_body_paths_and_clik_vel_ff_in_en
 
     core.set_ee_target(EeTarget((0.5, 0.0, -1.9)))
     fly(0.1)
-    assert core.position.pid.g.vel_ff == 0.0 == core.params["CLIK_VEL_FF"]
+    assert core.position.pid.g.vel_ff == 0.25 == core.params["CLIK_VEL_FF"]
     core.set_position_target(PositionTarget((0.5, 0.0, -2.0), 0.0, 1.0))
     fly(0.1)
     assert core.position.pid.g.vel_ff == 1.0 == core.params["POS_VEL_FF"]
