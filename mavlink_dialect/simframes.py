@@ -5,8 +5,8 @@ The simulator link carries a few message types thousands of times per second eac
 HIL_ACTUATOR_CONTROLS, ARM_JOINT_STATE, ODOMETRY, SIM_GROUND_TRUTH...). Building pymavlink's
 message objects for them is most of the link's cost. `SimFrames` packs those from their field
 values and parses them into a named tuple per type whose attributes are the pymavlink message's
-field names and which answers `get_msgId()` / `get_type()` like one, so the code that reads
-messages reads both alike.
+field names and which answers `get_msgId()`, `get_type()`, `get_srcSystem()` and
+`get_srcComponent()` like one, so the code that reads messages reads both alike.
 
 The wire format is the `Codec`'s, byte for byte: MAVLink 2, unsigned, trailing zero bytes of
 the payload dropped, the Codec's sequence counter and ids (tests/mavlink_dialect check the two
@@ -71,17 +71,24 @@ class _Layout:
         exec(src, ns)  # noqa: S102 - the source is built from the generated field tables only
         self.pack_payload: Callable[..., bytes] = ns["pack"]
         self.fields: Callable[[tuple], tuple] = ns["fields"]
-        base = namedtuple(self.name.title().replace("_", ""), args)  # noqa: PYI024
+        # the sender's ids ride along as two trailing fields (a tuple subclass has no other room)
+        base = namedtuple(self.name.title().replace("_", ""), [*args, "src_system_", "src_component_"])  # noqa: PYI024
         msg_id_, name_ = msg_id, self.name
 
         class Message(base):
             __slots__ = ()
 
-            def get_msgId(self) -> int:  # noqa: N802 - pymavlink's name
+            def get_msgId(self) -> int:  # noqa: N802 - pymavlink's names
                 return msg_id_
 
             def get_type(self) -> str:
                 return name_
+
+            def get_srcSystem(self) -> int:  # noqa: N802
+                return self[-2]
+
+            def get_srcComponent(self) -> int:  # noqa: N802
+                return self[-1]
 
         Message.__name__ = base.__name__
         self.message = Message
@@ -164,7 +171,7 @@ class SimFrames:
                 payload += bytes(lay.size - mlen)
             elif mlen > lay.size:
                 payload = payload[: lay.size]
-            out.append(lay.message(*lay.fields(lay.struct.unpack(payload))))
+            out.append(lay.message(*lay.fields(lay.struct.unpack(payload)), body[4], body[5]))
             self.fast_parsed += 1
         rest = bytes(buf[pos:])
         del buf[:]

@@ -67,6 +67,8 @@ def test_packed_frames_are_the_codecs_byte_for_byte_and_parse_to_the_same_fields
         (m_ref,) = rx_ref.parse(a)
         (m_fast,) = rx_fast.parse(b)
         assert m_fast.get_msgId() == msg_id and m_fast.get_type() == m_ref.get_type()
+        assert (m_fast.get_srcSystem(), m_fast.get_srcComponent()) == (m_ref.get_srcSystem(),
+                                                                       m_ref.get_srcComponent()) == (7, 200)
         for name in m_ref.get_fieldnames():
             assert _same(getattr(m_ref, name), getattr(m_fast, name)), name
     assert ref.stats()["packets_sent"] == fast_codec.stats()["packets_sent"] == 50
