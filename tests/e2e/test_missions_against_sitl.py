@@ -61,7 +61,8 @@ def test_takeoff_and_land(flight):
     for line in ("arming", "taking off", "landing", "landed and disarmed: OK"):
         assert line in out, _tail(p)
     alt = float(re.search(rf"in the air at {NUM} m", out).group(1))
-    assert alt > 1.5, _tail(p)
+    # the script waits for a relative altitude above 1.5 m and prints it to 2 decimals: 1.50 is a pass
+    assert alt >= 1.5, _tail(p)
 
 
 def test_paper_reach(flight):
