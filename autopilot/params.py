@@ -151,7 +151,7 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
 DEFS_BY_NAME: dict[str, ParamDef] = {d.name: d for d in PARAM_DEFS}
 
 # The `tuned` preset: gains for the realistic Pelican (inertia diag(0.0347, 0.0458, 0.0805) kg m^2,
-# 20 ms rotor lag). Why each value (README "Tuned gains" has the measured effect):
+# 20 ms rotor lag). Why each value (README "Results" has the measured effect):
 # - attitude: P = I wn^2 with wn ~ 12.5 rad/s on Ixx, D = 2 zeta / wn with zeta ~ 0.7, below the
 #   rotor-lag pole at 50 rad/s; yaw likewise on Izz (tau_z = -U_yaw, so Kp < 0 as in the paper).
 # - feed-forward of the arm's gravity moment (attitude) and of joint gravity (joints) remove the

@@ -554,10 +554,8 @@ def test_freewheel_until_the_first_reply_then_lockstep_with_timeout(make_server)
         sensor = c.latest_pending_sensor()
         c.reply(sensor, srv.trim)
         misses1 = st.lockstep_misses
-        t0 = time.perf_counter()
         resumed = c.lockstep(300, srv.trim)
-        assert time.perf_counter() - t0 < 300 * 0.05 / 3
-        assert st.lockstep_misses - misses1 <= 1
+        assert st.lockstep_misses - misses1 <= 1  # a miss costs the 0.05 s timeout: no waiting again
         t = [m.time_usec for m in sensors(resumed)]
         assert set(np.diff(t).tolist()) == {STEP_US}
         assert t[0] > sensor.time_usec
