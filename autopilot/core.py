@@ -22,6 +22,7 @@ from autopilot.control.clik import Clik, ee_state
 from autopilot.control.joint import joint_pd
 from autopilot.control.mixer import Mixer
 from autopilot.control.position import PositionGains, PositionPid
+from autopilot.control.shaping import AttitudeShaper, TranslationShaper, YawShaper
 from autopilot.control.trajectory import distance, min_jerk, min_jerk_duration_s
 from autopilot.estimation.estimator import G_M_S2, Estimator, TruthSource
 from autopilot.estimation.health import EstimatorHealth, SensorMonitors
@@ -34,17 +35,20 @@ from autopilot.kinematics import (
     gravity_frd,
     joint_gravity_torque,
 )
+from autopilot.limits import attitude_limits, motion_limits
 from autopilot.params import ParamStore
 from autopilot.scheduler import Loop, Scheduler, period_us
 from autopilot.topics import (
     ActuatorOutputs,
     AttitudeEstimate,
     AttitudeSetpoint,
+    AttitudeTarget,
     Bus,
     EeTarget,
     JointState,
     PositionTarget,
     Reference,
+    TrajectorySetpoint,
 )
 
 STATE_SOURCES = ("estimated", "truth")
@@ -54,8 +58,13 @@ class ReferenceShell:
     """Turns the active target into references for the position, yaw and joint loops.
 
     End-effector mode (an EE target and an arm): target -> optionally shaped desired path ->
-    CLIK (eq. 14). Body mode (a position target, or no joint readings: a plant without an arm):
-    the body position and yaw are the references and the joints hold where they are.
+    CLIK (eq. 14), with the end-effector's own limit CLIK_SPEED_MAX (slower than the body's:
+    the paper's task and its numbers are this path's). Body mode (a trajectory setpoint, or no
+    joint readings: a plant without an arm): the setpoint goes through the shaping layer
+    (autopilot.control.shaping) within its mode's MotionLimits, and the shaped position,
+    velocity, acceleration, yaw and yaw rate are the references; the joints hold where they are.
+    Entering body mode the shaping starts from the current reference (or the state), so
+    switching modes never steps the reference.
     """
 
     def __init__(self, bus: Bus, params: ParamStore, geom: ArmGeometry):
@@ -72,12 +81,20 @@ class ReferenceShell:
         self._path_T_s = 0.0
         self._desired: list[float] = []
         self._hold_q: tuple[float, float] | None = None
-        self._body_target: PositionTarget | None = None
-        self._body_pos: list[float] | None = None  # current point of the body path
-        self._body_from: list[float] = []
-        self._body_to: list[float] = []
-        self._body_t0_us = 0
-        self._body_T_s = 0.0
+        dt_s = period_us(params["SCH_CLIK_HZ"]) * 1e-6
+        self.translation = TranslationShaper(dt_s)
+        self.heading = YawShaper(dt_s)
+        self._body_active = False
+        self.default_limits = motion_limits(params, "auto")
+
+    @property
+    def body_active(self) -> bool:
+        return self._body_active
+
+    @property
+    def locked(self) -> bool:
+        """The body reference is on its setpoint (position, velocity and heading)."""
+        return self._body_active and self.translation.locked and self.heading.locked
 
     def _start_path(self, now_us: int, target: EeTarget) -> None:
         to = [*target.pos_ned_m, target.yaw_rad, target.pitch_rad]
@@ -94,24 +111,30 @@ class ReferenceShell:
         self.started = False  # re-initialise CLIK from the state when EE mode resumes
         self._target = None
         self._desired = []
-        if bus.position_target is None:
-            bus.position_target = PositionTarget(st.pos_ned_m, st.yaw_rad)
+        sp = bus.trajectory_setpoint
+        if sp is None:
+            sp = bus.trajectory_setpoint = TrajectorySetpoint(now_us, st.pos_ned_m, yaw_rad=st.yaw_rad)
         if self._hold_q is None:
             ref, js = bus.reference, bus.joints
             self._hold_q = ref.q_rad if ref is not None else (js.q_rad if js is not None else (0.0, 0.0))
         if bus.joint_target is not None:
             self._hold_q = bus.joint_target
-        t = bus.position_target
-        if t != self._body_target:
-            start = self._body_pos or list(st.pos_ned_m)
-            self._body_from, self._body_to = start, list(t.pos_ned_m)
-            self._body_t0_us = now_us
-            self._body_T_s = min_jerk_duration_s(distance(start, t.pos_ned_m), t.speed_m_s)
-            self._body_target = t
-        x, v = min_jerk(self._body_from, self._body_to, (now_us - self._body_t0_us) * 1e-6, self._body_T_s)
-        self._body_pos = x
+        if not self._body_active:
+            ref = bus.reference
+            if ref is not None and all(math.isfinite(v) for v in (*ref.pos_ned_m, *ref.vel_ned_m_s, ref.yaw_rad)):
+                self.translation.reset(ref.pos_ned_m, ref.vel_ned_m_s, ref.acc_ned_m_s2)
+                self.heading.reset(ref.yaw_rad, ref.yaw_rate_rad_s)
+            else:
+                self.translation.reset(st.pos_ned_m, st.vel_ned_m_s)
+                self.heading.reset(st.yaw_rad)
+            self._body_active = True
+        lim = sp.limits or self.default_limits
+        m = self.translation.update(now_us, sp, lim)
+        y = self.heading.update(now_us, sp.yaw_rad, sp.yaw_rate_rad_s, sp.time_us, lim.yaw_rate_rad_s,
+                                lim.yaw_acc_rad_s2)
         nan3 = (math.nan, math.nan, math.nan)
-        bus.reference = Reference(now_us, (x[0], x[1], x[2]), (v[0], v[1], v[2]), t.yaw_rad, self._hold_q, nan3, ())
+        bus.reference = Reference(now_us, m.pos_ned_m, m.vel_ned_m_s, y.yaw_rad, self._hold_q, nan3, (),
+                                  m.acc_ned_m_s2, y.yaw_rate_rad_s, m.jerk_ned_m_s3)
 
     def configure(self, params: ParamStore) -> None:
         """New gains and limits, keeping the reference and the CLIK state."""
@@ -120,17 +143,18 @@ class ReferenceShell:
         c.rtol = params["CLIK_PINV_TOL"]
         c.q_min, c.q_max = params["AM_Q_MIN_RAD"], params["AM_Q_MAX_RAD"]
         self.speed_max = params["CLIK_SPEED_MAX"]
+        self.default_limits = motion_limits(params, "auto")
 
     def run(self, now_us: int, dt_s: float) -> None:
         bus = self.bus
         st, js = bus.state, bus.joints
         if st is None:
             return
-        if js is None or bus.position_target is not None:
+        if js is None or bus.trajectory_setpoint is not None:
             self._run_body_mode(now_us, st)
             return
         self._hold_q = None
-        self._body_target = self._body_pos = None
+        self._body_active = False
         if not self.started:
             self.clik.reset((*st.pos_ned_m, st.yaw_rad, *js.q_rad))
             p, ypr = ee_state(self.clik.gamma_r, st.pitch_rad, st.roll_rad, self.geom)
@@ -156,18 +180,24 @@ class ReferenceShell:
 
 
 class PositionShell:
-    """Eqs. (17), (18). The velocity feed-forward is POS_VEL_FF on body-position paths and
-    CLIK_VEL_FF on the CLIK rate in end-effector mode (the tuned preset feeds only the former)."""
+    """The position loop (eqs. 17, 18) on the references. The velocity feed-forward is POS_VEL_FF
+    on body-position paths (the shaped reference) and CLIK_VEL_FF on the CLIK rate in end-effector
+    mode. For an attitude or body-rate target (offboard attitude, stabilized) it stands aside and
+    the attitude shaper's output is the attitude setpoint instead."""
 
     def __init__(self, bus: Bus, params: ParamStore):
         self.bus = bus
         self.pid = PositionPid(self.gains(params))
+        self.attitude = AttitudeShaper(period_us(params["SCH_POS_HZ"]) * 1e-6)
+        self._attitude_active = False
         self.configure(params)
 
     def configure(self, params: ParamStore) -> None:
         self.gains_body = self.gains(params)
         self.gains_ee = replace(self.gains_body, vel_ff=params["CLIK_VEL_FF"])
         self.pid.g = self.gains_body
+        self.attitude_limits = attitude_limits(params)
+        self.thrust_full_n = 4.0 * params["CA_ROT_TMAX_N"]
 
     @staticmethod
     def gains(params: ParamStore) -> PositionGains:
@@ -175,25 +205,39 @@ class PositionShell:
             kp_x=params["POS_X_P"], kp_y=params["POS_Y_P"], ki_xy=params["POS_XY_I"],
             kd_xy=params["POS_XY_D"], kdd_xy=params["POS_XY_DD"], kp_z=params["POS_Z_P"],
             ki_z=params["POS_Z_I"], kd_z=params["POS_Z_D"], kdd_z=params["POS_Z_DD"],
-            vel_ff=params["POS_VEL_FF"], i_window_m=params["POS_I_WIN_M"], i_vref_m_s=params["POS_I_VREF"],
-            i_limit=params["POS_I_LIM"],
-            tilt_max_rad=math.radians(params["POS_TILT_MAX"]), mass_kg=params["VEH_MASS_KG"],
-            gravity_m_s2=G_M_S2, thrust_max_n=4.0 * params["CA_ROT_TMAX_N"])
+            vel_ff=params["POS_VEL_FF"], acc_ff=params["POS_ACC_FF"], i_window_m=params["POS_I_WIN_M"],
+            i_vref_m_s=params["POS_I_VREF"], i_limit=params["POS_I_LIM"],
+            tilt_max_rad=math.radians(params["MPC_TILTMAX_AIR"]), mass_kg=params["VEH_MASS_KG"],
+            gravity_m_s2=G_M_S2, thrust_max_n=params["MPC_THR_MAX"] * 4.0 * params["CA_ROT_TMAX_N"])
 
     def run(self, now_us: int, dt_s: float) -> None:
         bus = self.bus
         st, ref = bus.state, bus.reference
-        ov = bus.attitude_override
-        if ov is not None:  # offboard attitude: the position loop stands aside
-            bus.attitude_sp = AttitudeSetpoint(now_us, ov[0], ov[1], ov[2], ov[3])
+        target = bus.attitude_target
+        if target is not None:
+            if st is None:
+                return
+            if not self._attitude_active:
+                sp = bus.attitude_sp
+                if sp is not None:
+                    self.attitude.reset(sp.roll_rad, sp.pitch_rad, sp.yaw_rad)
+                else:
+                    self.attitude.reset(st.roll_rad, st.pitch_rad, st.yaw_rad)
+                self._attitude_active = True
+            m = self.attitude.update(now_us, target, self.attitude_limits)
+            bus.attitude_sp = AttitudeSetpoint(now_us, m.roll_rad, m.pitch_rad, m.yaw_rad,
+                                               m.thrust * self.thrust_full_n, m.roll_rate_rad_s,
+                                               m.pitch_rate_rad_s, m.yaw_rate_rad_s)
             return
+        self._attitude_active = False
         if st is None or ref is None:
             return
-        # end-effector mode as ReferenceShell decides it: an arm and no body-position target
-        self.pid.g = self.gains_ee if bus.position_target is None and bus.joints is not None else self.gains_body
+        # end-effector mode as ReferenceShell decides it: an arm and no body trajectory setpoint
+        self.pid.g = self.gains_ee if bus.trajectory_setpoint is None and bus.joints is not None else self.gains_body
         d = self.pid.update(st.pos_ned_m, st.vel_ned_m_s, st.acc_ned_m_s2, st.yaw_rad, st.roll_rad,
-                            st.pitch_rad, ref.pos_ned_m, ref.vel_ned_m_s, dt_s)
-        bus.attitude_sp = AttitudeSetpoint(now_us, d.roll_rad, d.pitch_rad, ref.yaw_rad, d.thrust_n)
+                            st.pitch_rad, ref.pos_ned_m, ref.vel_ned_m_s, dt_s, ref.acc_ned_m_s2, ref.jerk_ned_m_s3)
+        bus.attitude_sp = AttitudeSetpoint(now_us, d.roll_rad, d.pitch_rad, ref.yaw_rad, d.thrust_n,
+                                           d.roll_rate_rad_s, d.pitch_rate_rad_s, ref.yaw_rate_rad_s)
 
 
 class AttitudeShell:
@@ -218,8 +262,12 @@ class AttitudeShell:
         if st is None or sp is None:
             return
         w = st.omega_frd_rad_s
-        tx, ty = roll_pitch_pd(sp.roll_rad - st.roll_rad, sp.pitch_rad - st.pitch_rad, w[0], w[1], self.kp, self.kd)
-        tz = self.yaw.update(sp.yaw_rad, st.yaw_rad, w[2], dt_s)
+        # The rates are damped relative to the setpoint's rate feed-forward (0 from the position
+        # loop's roll and pitch, as the paper; the shaped yaw rate in body mode; the shaped
+        # attitude rates for attitude and body-rate setpoints).
+        tx, ty = roll_pitch_pd(sp.roll_rad - st.roll_rad, sp.pitch_rad - st.pitch_rad, w[0] - sp.roll_rate_rad_s,
+                               w[1] - sp.pitch_rate_rad_s, self.kp, self.kd)
+        tz = self.yaw.update(sp.yaw_rad, st.yaw_rad, w[2] - sp.yaw_rate_rad_s, dt_s)
         if self.arm_ff and bus.joints is not None:
             mx, my, mz = arm_gravity_moment_b(gravity_frd(st.q_wxyz, G_M_S2), bus.joints.q_rad, self.geom)
             tx, ty, tz = tx - mx, ty - my, tz - mz
@@ -308,10 +356,10 @@ class FlightCore:
         """Rebuild the controllers (integrators, CLIK, paths) from the current parameters; the
         estimator and its state are kept."""
         b = self.bus
-        kept = (b.ee_target, b.position_target, b.joint_target, b.attitude_override)
+        kept = (b.ee_target, b.trajectory_setpoint, b.joint_target, b.attitude_target)
         self._build(keep_estimator=True)
         b = self.bus
-        b.ee_target, b.position_target, b.joint_target, b.attitude_override = kept
+        b.ee_target, b.trajectory_setpoint, b.joint_target, b.attitude_target = kept
 
     def apply_params(self) -> None:
         """Take new gains and limits in flight without resetting any state (PX4's parameter
@@ -375,24 +423,34 @@ class FlightCore:
             if not math.isfinite(v):
                 raise ValueError("end-effector target must be finite")
         self.bus.ee_target = target
-        self.bus.position_target = None
+        self.bus.trajectory_setpoint = None
+
+    def set_trajectory_setpoint(self, sp: TrajectorySetpoint) -> None:
+        """Fly the quadrotor body as the setpoint says (shaped); the arm holds its joints.
+        Raises ValueError for an infinite value (NaN means "not controlled")."""
+        for v in (*sp.pos_ned_m, *sp.vel_ned_m_s, *sp.acc_ned_m_s2, sp.yaw_rad, sp.yaw_rate_rad_s):
+            if v in (math.inf, -math.inf):
+                raise ValueError("trajectory setpoint must not be infinite")
+        self.bus.trajectory_setpoint = sp
+        self.bus.ee_target = None
 
     def set_position_target(self, target: PositionTarget) -> None:
-        """Fly the quadrotor body to a position; the arm holds its joints."""
+        """Fly the quadrotor body to a position with the auto-mode limits (speed capped at
+        target.speed_m_s if > 0); the arm holds its joints."""
         for v in (*target.pos_ned_m, target.yaw_rad):
             if not math.isfinite(v):
                 raise ValueError("position target must be finite")
-        self.bus.position_target = target
-        self.bus.ee_target = None
+        lim = motion_limits(self.params, "auto", target.speed_m_s)
+        t = self.bus.state.time_us if self.bus.state is not None else 0
+        self.set_trajectory_setpoint(TrajectorySetpoint(t, tuple(target.pos_ned_m), (0.0, 0.0, 0.0),
+                                                        yaw_rad=target.yaw_rad, limits=lim))
 
-    def set_attitude_override(self, roll_pitch_yaw_thrust: tuple[float, float, float, float] | None) -> None:
-        """Offboard attitude (roll, pitch, yaw rad, collective thrust N) instead of the position
-        loop; None hands control back (the position integrators restart)."""
-        if roll_pitch_yaw_thrust is not None and not all(math.isfinite(v) for v in roll_pitch_yaw_thrust):
-            raise ValueError("attitude setpoint must be finite")
-        if roll_pitch_yaw_thrust is None and self.bus.attitude_override is not None:
+    def set_attitude_target(self, target: AttitudeTarget | None) -> None:
+        """An attitude or body-rate setpoint instead of the position loop; None hands control
+        back (the position integrators restart)."""
+        if target is None and self.bus.attitude_target is not None:
             self.position.pid.reset()
-        self.bus.attitude_override = roll_pitch_yaw_thrust
+        self.bus.attitude_target = target
 
     def set_joint_target(self, q_rad: tuple[float, float] | None) -> None:
         """Joint angles for the arm while the body is position-controlled (None: hold)."""

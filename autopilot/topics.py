@@ -6,8 +6,11 @@ and units in its field names, and validity where an estimate can be missing.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
+
+NAN3 = (math.nan, math.nan, math.nan)
 
 
 class VehicleState(NamedTuple):
@@ -50,16 +53,65 @@ class EeTarget(NamedTuple):
 
 
 class PositionTarget(NamedTuple):
-    """Where the quadrotor body should go when no end-effector target is active (or no arm).
-    `speed_m_s` > 0 flies there on a minimum-jerk path at that peak speed; 0 steps the reference."""
+    """A plain "fly the body there" target (position and yaw), flown with the auto-mode limits
+    capped at `speed_m_s` (0: no cap). `FlightCore.set_position_target` turns it into a
+    TrajectorySetpoint."""
 
     pos_ned_m: tuple[float, float, float]
     yaw_rad: float = 0.0
     speed_m_s: float = 0.0
 
 
+class MotionLimits(NamedTuple):
+    """The kinematic limits a body-mode reference is shaped with (PX4's MPC_* for the mode)."""
+
+    vel_xy_m_s: float
+    vel_up_m_s: float
+    vel_down_m_s: float
+    acc_xy_m_s2: float
+    acc_up_m_s2: float
+    acc_down_m_s2: float
+    jerk_m_s3: float
+    yaw_rate_rad_s: float
+    yaw_acc_rad_s2: float
+
+
+class TrajectorySetpoint(NamedTuple):
+    """PX4's trajectory_setpoint: what a flight mode wants the body to do. Per axis, NaN means
+    "not controlled": position, else velocity, else acceleration (as PX4's PositionControl);
+    yaw NaN with a yaw rate flies the rate; both NaN hold the heading. `time_us` is when the
+    sample was valid (a streamed setpoint is extrapolated from it with its own velocity and
+    acceleration). `limits` are the mode's; the shaping layer (autopilot.control.shaping) turns
+    the setpoint into a reference the position loop can fly within them."""
+
+    time_us: int
+    pos_ned_m: tuple[float, float, float] = NAN3
+    vel_ned_m_s: tuple[float, float, float] = NAN3
+    acc_ned_m_s2: tuple[float, float, float] = NAN3
+    yaw_rad: float = math.nan
+    yaw_rate_rad_s: float = math.nan
+    limits: MotionLimits | None = None
+
+
+class AttitudeTarget(NamedTuple):
+    """An attitude (offboard SET_ATTITUDE_TARGET, the stabilized manual mode) or body-rate
+    setpoint: the position loop stands aside. Angles NaN with rates finite fly the rates; yaw NaN
+    with a yaw rate flies the rate. Thrust is collective, 0..1 of the rotors' maximum."""
+
+    time_us: int
+    roll_rad: float = math.nan
+    pitch_rad: float = math.nan
+    yaw_rad: float = math.nan
+    thrust: float = math.nan
+    roll_rate_rad_s: float = math.nan
+    pitch_rate_rad_s: float = math.nan
+    yaw_rate_rad_s: float = math.nan
+
+
 class Reference(NamedTuple):
-    """CLIK output: references for the position, attitude (yaw) and joint loops."""
+    """References for the position, attitude (yaw) and joint loops: CLIK's (end-effector mode)
+    or the shaping layer's (body mode, which also gives the acceleration and yaw-rate
+    feed-forward; CLIK leaves them zero, as the paper)."""
 
     time_us: int
     pos_ned_m: tuple[float, float, float]
@@ -68,6 +120,9 @@ class Reference(NamedTuple):
     q_rad: tuple[float, float]
     ee_pos_ned_m: tuple[float, float, float]  # end-effector reference x_e,r
     ee_err: tuple[float, ...]  # CLIK error e
+    acc_ned_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rate_rad_s: float = 0.0
+    jerk_ned_m_s3: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class AttitudeSetpoint(NamedTuple):
@@ -76,6 +131,11 @@ class AttitudeSetpoint(NamedTuple):
     pitch_rad: float
     yaw_rad: float
     thrust_n: float
+    # rate feed-forward (shaped attitude and body-rate setpoints; 0 from the position loop's
+    # roll and pitch, as the paper)
+    roll_rate_rad_s: float = 0.0
+    pitch_rate_rad_s: float = 0.0
+    yaw_rate_rad_s: float = 0.0
 
 
 class ActuatorOutputs(NamedTuple):
@@ -93,9 +153,9 @@ class Bus:
     state: VehicleState | None = None
     joints: JointState | None = None
     ee_target: EeTarget | None = None
-    position_target: PositionTarget | None = None
+    trajectory_setpoint: TrajectorySetpoint | None = None
     joint_target: tuple[float, float] | None = None
-    attitude_override: tuple[float, float, float, float] | None = None  # roll, pitch, yaw rad, thrust N
+    attitude_target: AttitudeTarget | None = None
     reference: Reference | None = None
     attitude_sp: AttitudeSetpoint | None = None
     torque_frd_nm: tuple[float, float, float] = (0.0, 0.0, 0.0)

@@ -153,7 +153,7 @@ INTERVAL_MS: dict[str, int | None] = {
 CHANGE_PERIOD_US = 1_000_000
 # PX4 nav_state numbers (vehicle_status.msg)
 NAV_STATE = {"MANUAL": 0, "ALTCTL": 1, "POSCTL": 2, "MISSION": 3, "LOITER": 4, "RTL": 5, "ACRO": 10,
-             "OFFBOARD": 14, "STABILIZED": 15, "TAKEOFF": 17, "LAND": 18}
+             "OFFBOARD": 14, "STABILIZED": 15, "TAKEOFF": 17, "LAND": 18, "FOLLOW_TARGET": 19, "ORBIT": 21}
 
 
 def _struct(fields) -> struct.Struct:
@@ -437,8 +437,8 @@ class FlightLogger:
         sid, cid = 1, 1
         if v is not None:
             c = v.commander
-            failsafe = bool(getattr(c, "_failsafe", False))
-            gcs_lost = bool(getattr(c, "_gcs_lost", False))
+            failsafe = c.failsafes.active
+            gcs_lost = c.failsafes.gcs_lost
             checks_ok = not c.prearm_problems()
             sid, cid = v.system_id, v.component_id
             if not self._takeoff_us and not c.landed:

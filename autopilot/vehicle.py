@@ -58,7 +58,7 @@ class Vehicle:
         self.missions = MissionServer(system_id, component_id, validate=self._validate, on_change=self._mission_changed)
         self.navigator = Navigator(lambda: self.missions.items(0), lambda: self.missions.current_seq,
                                    self.missions.set_current, ee_items=self.ee_services)
-        self.commander = Commander(self.core, params, self.navigator)
+        self.commander = Commander(self.core, params, self.navigator, fence_items=lambda: self.missions.items(1))
         self.failures = FailureInjector(params, seed=system_id)
         self.ground = GroundLinks(self, signing)
         self.boot_us: int = 0
@@ -79,7 +79,7 @@ class Vehicle:
 
     def _mission_changed(self, mission_type: int, items: list) -> None:
         if mission_type == 0 and self.commander.nav == "MISSION":
-            self.navigator.start(0)
+            self.commander.switch("MISSION", 0)
 
     # -- inputs from the sim link ------------------------------------------------------------
     def on_gps(self, lat_deg: float, lon_deg: float, alt_m: float, vel_ned_m_s, eph_m: float, epv_m: float,

@@ -17,8 +17,16 @@ Decisions (each pinned by a test):
 - In x-y the attitude dynamics break that loop, so Kdd acts on the measured acceleration.
 - A non-finite input (a failed estimate, a NaN setpoint) gives a level, hover-thrust demand and
   leaves the integrators as they were; it never reaches the tilt limit or the integrators.
-- Optional, off in the `paper` preset: velocity feed-forward of the CLIK reference rate
-  (v -> v - ff v_ref); conditional integration (anti-windup): only within POS_I_WIN_M of the
+- The tilt limit (MPC_TILTMAX_AIR) is on the tilt angle acos(cos roll cos pitch), as PX4's: a
+  demand beyond it is scaled down with its direction kept (`shaping.limit_tilt`); below it the
+  two angles are exactly the per-axis atan(u / g).
+- Optional, off in the `paper` preset: velocity feed-forward of the reference rate
+  (v -> v - ff v_ref); acceleration feed-forward of the shaped body reference (POS_ACC_FF):
+  u -> Kp [... - Kdd (a - ff a_ref)] + ff a_ref per axis, the output being an acceleration, so a
+  reference the vehicle follows exactly needs no error at all (in z the implicit Kdd solve leaves
+  u_z = Kp [...] / (1 + Kp Kdd) + ff a_ref_up), and the rate of the tilt that acceleration needs
+  (from the reference's jerk) as a roll / pitch rate feed-forward for the attitude loop; CLIK
+  gives no acceleration, so the paper's task is unchanged; conditional integration (anti-windup): only within POS_I_WIN_M of the
   reference, and only while the reference moves slower than POS_I_VREF (so the integrators do
   not wind up during an approach, yet still take out a steady disturbance such as wind or a
   payload once the reference is at rest); integrator clamps.
@@ -29,6 +37,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
+
+from autopilot.control.shaping import limit_tilt
+
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -43,10 +55,11 @@ class PositionGains:
     kd_z: float = 5.0
     kdd_z: float = 1.0
     vel_ff: float = 0.0
+    acc_ff: float = 0.0
     i_window_m: float = 0.0  # 0 = integrate always
     i_vref_m_s: float = 0.0  # integrate only while the reference speed is below this (0 = always)
     i_limit: float = 5.0
-    tilt_max_rad: float = math.radians(35.0)
+    tilt_max_rad: float = math.radians(45.0)  # MPC_TILTMAX_AIR
     mass_kg: float = 2.11
     gravity_m_s2: float = 9.80665
     thrust_max_n: float = 41.4
@@ -56,6 +69,8 @@ class AttitudeDemand(NamedTuple):
     roll_rad: float  # NED/FRD
     pitch_rad: float
     thrust_n: float  # collective, along -z body
+    roll_rate_rad_s: float = 0.0  # rate feed-forward of the shaped reference (POS_ACC_FF)
+    pitch_rate_rad_s: float = 0.0
 
 
 def _integrate(i: float, e: float, dt: float, window: float, lim: float) -> float:
@@ -83,9 +98,10 @@ class PositionPid:
         self.i_fwd = self.i_left = self.i_up = 0.0
 
     def update(self, pos_ned_m, vel_ned_m_s, acc_ned_m_s2, yaw_rad: float, roll_rad: float, pitch_rad: float,
-               pos_ref_ned_m, vel_ref_ned_m_s, dt_s: float) -> AttitudeDemand:
+               pos_ref_ned_m, vel_ref_ned_m_s, dt_s: float, acc_ref_ned_m_s2=_ZERO3,
+               jerk_ref_ned_m_s3=_ZERO3) -> AttitudeDemand:
         g = self.g
-        if not _all_finite(pos_ned_m, vel_ned_m_s, acc_ned_m_s2, pos_ref_ned_m, vel_ref_ned_m_s,
+        if not _all_finite(pos_ned_m, vel_ned_m_s, acc_ned_m_s2, pos_ref_ned_m, vel_ref_ned_m_s, acc_ref_ned_m_s2,
                            (yaw_rad, roll_rad, pitch_rad, dt_s)):
             # A non-finite input is no measurement: level at hover thrust, integrators untouched.
             return AttitudeDemand(0.0, 0.0, min(g.mass_kg * g.gravity_m_s2, g.thrust_max_n))
@@ -112,13 +128,29 @@ class PositionPid:
         u_x = g.kp_x * (e_f + g.ki_xy * self.i_fwd - g.kd_xy * v_f - g.kdd_xy * a_f)
         u_y = g.kp_y * (e_l + g.ki_xy * self.i_left - g.kd_xy * v_l - g.kdd_xy * a_l)
         u_z = g.kp_z * (e_u + g.ki_z * self.i_up - g.kd_z * v_u) / (1.0 + g.kp_z * g.kdd_z)
+        af = g.acc_ff
+        rate_r = rate_p = 0.0
+        if af:
+            ar = acc_ref_ned_m_s2
+            ar_f = af * (c * ar[0] + s * ar[1])
+            ar_l = af * (s * ar[0] - c * ar[1])
+            # u_x is the forward acceleration; u_y is minus the leftward one (Kp_y < 0 convention)
+            u_x += g.kp_x * g.kdd_xy * ar_f + ar_f
+            u_y += g.kp_y * g.kdd_xy * ar_l - ar_l
+            u_z -= af * ar[2]
+            # The tilt the feed-forward acceleration needs changes at d/dt atan(a / g): its rate is
+            # fed forward too, so the attitude loop's lag does not delay the acceleration.
+            jr = jerk_ref_ned_m_s3
+            gg = g.gravity_m_s2
+            jf, jl = af * (c * jr[0] + s * jr[1]), af * (s * jr[0] - c * jr[1])
+            rate_p = -(jf / gg) / (1.0 + (ar_f / gg) ** 2)
+            rate_r = -(jl / gg) / (1.0 + (ar_l / gg) ** 2)
 
         tilt = g.tilt_max_rad
         pitch_paper = math.atan(u_x / g.gravity_m_s2)
         roll_paper = math.atan(u_y / g.gravity_m_s2)
-        roll_sp = max(-tilt, min(tilt, roll_paper))
-        pitch_sp = max(-tilt, min(tilt, -pitch_paper))
+        roll_sp, pitch_sp = limit_tilt(roll_paper, -pitch_paper, tilt)
         cos_tilt = max(math.cos(roll_rad) * math.cos(pitch_rad), 0.5)
         thrust = g.mass_kg * (g.gravity_m_s2 + u_z) / cos_tilt
         thrust = 0.0 if not (thrust > 0.0) else min(thrust, g.thrust_max_n)
-        return AttitudeDemand(roll_sp, pitch_sp, thrust)
+        return AttitudeDemand(roll_sp, pitch_sp, thrust, rate_r, rate_p)

@@ -6,11 +6,13 @@
     out = ground.poll(now_us)                     # {link: bytes}: replies, streams, broadcasts
 
 Routing: HEARTBEAT from a ground station feeds the data-link-loss failsafe; PING and TIMESYNC are
-answered; COMMAND_LONG / COMMAND_INT go to the command handler; SET_MODE to the commander;
-PARAM_* to the parameter service; MISSION_* to the mission server; LOG_* to the link's log
-service (`log_transfer`); FILE_TRANSFER_PROTOCOL to the link's FTP server (`ftp`);
+answered; COMMAND_LONG / COMMAND_INT go to the services' commands (streams, message requests,
+failure injection) or else to the command table (autopilot.mavlink.commands); SET_MODE to the
+commander; PARAM_* to the parameter service; MISSION_* to the mission server; LOG_* to the link's
+log service (`log_transfer`); FILE_TRANSFER_PROTOCOL to the link's FTP server (`ftp`);
 SET_POSITION_TARGET_*, SET_ATTITUDE_TARGET and the dialect's SET_END_EFFECTOR_POSITION_TARGET are
-offboard setpoints.
+offboard setpoints, MANUAL_CONTROL the pilot's sticks and FOLLOW_TARGET the target to follow (all
+parsed in autopilot.mavlink.offboard).
 
 Each link has its own streams (`streams.LinkStreams`, PX4's table for its kind), log and FTP
 services, as each PX4 MAVLink instance has; their replies go to the link the request came on.
@@ -26,19 +28,18 @@ once (the ULog's logged messages).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 from mavlink_dialect import Codec, mavlink
 
-from autopilot.commander import ACCEPTED, FORCE_MAGIC, OffboardSetpoint, Result
-from autopilot.kinematics import quat_to_euler_zyx
+from autopilot.commander import ACCEPTED, Result
+from autopilot.mavlink.commands import COMMANDS, Command
 from autopilot.mavlink.ftp import FtpServer
 from autopilot.mavlink.log_transfer import LogFolder, LogTransfer
+from autopilot.mavlink.offboard import SETPOINT_MESSAGES, parse_follow_target, parse_manual_control, parse_setpoint
 from autopilot.mavlink.signing import SigningPolicy
 from autopilot.mavlink.streams import LinkStreams, StreamService
 from autopilot.mavlink.telemetry import Telemetry
-from autopilot.topics import EeTarget
 
 M = mavlink
 RETRY_WINDOW_US = 1_000_000
@@ -49,12 +50,6 @@ GCS_TYPES = (M.MAV_TYPE_GCS,)
 STATUSTEXT = M.MAVLink_statustext_message
 LOG_MESSAGES = frozenset((M.MAVLINK_MSG_ID_LOG_REQUEST_LIST, M.MAVLINK_MSG_ID_LOG_REQUEST_DATA,
                           M.MAVLINK_MSG_ID_LOG_ERASE, M.MAVLINK_MSG_ID_LOG_REQUEST_END))
-# SET_POSITION_TARGET type_mask bits
-POS_IGNORE = 0b111
-VEL_IGNORE = 0b111 << 3
-ACC_IGNORE = 0b111 << 6
-FORCE_SET = 512
-YAW_IGNORE = 1024
 DIALECT_STREAMS = (M.MAVLINK_MSG_ID_END_EFFECTOR_STATE, M.MAVLINK_MSG_ID_ARM_JOINT_STATE)
 
 
@@ -190,11 +185,24 @@ class GroundLinks:
             return [statustext(M.MAV_SEVERITY_WARNING, "SET_MODE without a PX4 custom mode ignored")]
         if mid == M.MAVLINK_MSG_ID_SET_END_EFFECTOR_POSITION_TARGET and not getattr(v, "ee_services", True):
             return []  # a flight controller only: a message it does not know
-        if mid in (M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT,
-                   M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_SET_END_EFFECTOR_POSITION_TARGET):
+        if mid in SETPOINT_MESSAGES:
             if not self._for_us(msg):
                 return []
-            return self._offboard(msg, now_us)
+            sp = parse_setpoint(msg, v, now_us)
+            if isinstance(sp, str):
+                return [statustext(M.MAV_SEVERITY_WARNING, sp)]
+            v.commander.offboard_setpoint(now_us, sp)
+            return []
+        if mid == M.MAVLINK_MSG_ID_MANUAL_CONTROL:
+            if msg.target in (0, v.system_id):
+                v.commander.manual_control(now_us, parse_manual_control(msg, now_us))
+            return []
+        if mid == M.MAVLINK_MSG_ID_FOLLOW_TARGET:
+            fix = parse_follow_target(msg, v, now_us)
+            if isinstance(fix, str):
+                return [statustext(M.MAV_SEVERITY_WARNING, fix)]
+            v.commander.follow_target(now_us, fix)
+            return []
         if mid == M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
             return link.ftp.handle(msg, now_us)
         if mid in LOG_MESSAGES:
@@ -249,166 +257,11 @@ class GroundLinks:
         return None
 
     def _execute(self, cmd: int, p: tuple, is_int: bool, frame, now_us: int, extra: list) -> Result:
-        v = self.v
-        c = v.commander
-        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = round(p[1]) == FORCE_MAGIC if math.isfinite(p[1]) else False
-            if p[0] == 1.0:
-                return c.arm(now_us, force)
-            if p[0] == 0.0:
-                return c.disarm(now_us, force)
-            return Result(M.MAV_RESULT_UNSUPPORTED, "arm/disarm: param1 must be 0 or 1")
-        if cmd == M.MAV_CMD_NAV_TAKEOFF:
-            alt = p[6] if not is_int else p[6]
-            return c.takeoff(now_us, alt if math.isfinite(alt) else math.nan)
-        if cmd == M.MAV_CMD_NAV_LAND:
-            return c.land(now_us)
-        if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return c.rtl(now_us)
-        if cmd == M.MAV_CMD_DO_SET_MODE:
-            if not all(math.isfinite(x) for x in p[:3]):
-                return Result(M.MAV_RESULT_DENIED, "set mode: non-finite parameters")
-            if int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                return c.set_mode(now_us, int(p[1]), int(p[2]))
-            return Result(M.MAV_RESULT_UNSUPPORTED, "set mode: only PX4 custom modes are supported")
-        if cmd == M.MAV_CMD_DO_REPOSITION:
-            flags = int(p[1]) if math.isfinite(p[1]) else 0
-            if not flags & 1 or flags & ~1:
-                return Result(M.MAV_RESULT_UNSUPPORTED, "reposition: only MAV_DO_REPOSITION_FLAGS_CHANGE_MODE")
-            pos = self._global_to_local(p[4], p[5], p[6], is_int, frame)
-            if isinstance(pos, Result):
-                return pos
-            return c.reposition(now_us, pos, p[3])
-        if cmd == M.MAV_CMD_MISSION_START:
-            r = c.start_mission(now_us)
-            if r.result == M.MAV_RESULT_ACCEPTED and not c.armed:
-                c.arm(now_us)
-            return r
-        if cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
-            seq = int(p[0]) if math.isfinite(p[0]) else -1
-            if not v.missions.set_current(seq):
-                return Result(M.MAV_RESULT_DENIED, f"set mission current: {seq} out of range")
-            return ACCEPTED
-        if cmd == M.MAV_CMD_DO_SET_ACTUATOR:
-            if math.isinf(p[6]) or (p[6] == p[6] and int(p[6]) != 0):
-                return Result(M.MAV_RESULT_DENIED, "set actuator: only actuator set 0 (the arm: p1, p2)")
-            return c.set_joints(now_us, p[0], p[1])
-        if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
-            if not (math.isfinite(p[1]) and 0 < p[1] <= 10):
-                return Result(M.MAV_RESULT_DENIED, "change speed: speed must be in (0, 10] m/s")
-            v.params.set("MPC_XY_CRUISE", p[1])
-            v.core.apply_params()
-            return ACCEPTED
-        if cmd == M.MAV_CMD_DO_FLIGHTTERMINATION:
-            return c.terminate(now_us) if p[0] > 0.5 else ACCEPTED
-        if cmd == M.MAV_CMD_NAV_END_EFFECTOR_WAYPOINT and getattr(v, "ee_services", True):
-            pos = self._ee_position(p[4], p[5], p[6], is_int, frame)
-            if isinstance(pos, Result):
-                return pos
-            cur = v.core.bus.ee_target  # NaN keeps the current pitch / yaw, as the dialect says
-            pitch = math.radians(p[2]) if math.isfinite(p[2]) else (cur.pitch_rad if cur else 0.0)
-            yaw = math.radians(p[3]) if math.isfinite(p[3]) else (cur.yaw_rad if cur else v.commander._yaw())
-            return c.ee_goto(now_us, EeTarget(pos, yaw, pitch))
-        if cmd == M.MAV_CMD_PREFLIGHT_STORAGE:
-            if p[0] == 1:
-                v.params_service.save()
-            return ACCEPTED
-        if cmd == M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
-            return Result(M.MAV_RESULT_DENIED if c.armed else M.MAV_RESULT_UNSUPPORTED,
-                          "reboot/shutdown: not available in simulation")
-        return Result(M.MAV_RESULT_UNSUPPORTED, f"command {cmd} not supported")
+        handler = COMMANDS.get(cmd)
+        if handler is None:
+            return Result(M.MAV_RESULT_UNSUPPORTED, f"command {cmd} not supported")
+        return handler(self, Command(cmd, p, is_int, frame, extra), now_us)
 
-    def _global_to_local(self, x, y, z, is_int: bool, frame):
-        c = self.v.commander
-        if c.origin is None:
-            return Result(M.MAV_RESULT_DENIED, "no global position origin yet")
-        lat = x * 1e-7 if is_int else x
-        lon = y * 1e-7 if is_int else y
-        if not all(math.isfinite(t) for t in (lat, lon, z)):
-            return Result(M.MAV_RESULT_DENIED, "position must be finite")
-        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-            return Result(M.MAV_RESULT_DENIED, "latitude/longitude out of range")
-        n, e, d = c.origin.to_local(lat, lon, z)
-        if frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-            d = (c.home or (0.0, 0.0, 0.0))[2] - z
-        return (n, e, d)
-
-    def _ee_position(self, x, y, z, is_int: bool, frame):
-        if frame == M.MAV_FRAME_LOCAL_NED or (frame is None and not is_int):
-            pos = (x * 1e-4, y * 1e-4, z) if is_int else (x, y, z)
-            if not all(math.isfinite(t) for t in pos):
-                return Result(M.MAV_RESULT_DENIED, "end-effector target must be finite")
-            return pos
-        return self._global_to_local(x, y, z, is_int, frame)
-
-    # -- offboard ----------------------------------------------------------------------------
-    def _offboard(self, msg, now_us: int) -> list:
-        mid = msg.get_msgId()
-        c = self.v.commander
-        if mid == M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
-            if msg.type_mask & 0b111 != 0b111:
-                return [statustext(M.MAV_SEVERITY_WARNING, "Offboard: body-rate setpoints not supported")]
-            q = tuple(msg.q)
-            if not all(math.isfinite(x) for x in (*q, msg.thrust)) or not 0.0 <= msg.thrust <= 1.0:
-                return [statustext(M.MAV_SEVERITY_WARNING, "Offboard: invalid attitude setpoint ignored")]
-            yaw, pitch, roll = quat_to_euler_zyx(q)
-            thrust_n = msg.thrust * 4.0 * self.v.params["CA_ROT_TMAX_N"]
-            c.offboard_setpoint(now_us, OffboardSetpoint(now_us, "attitude", (roll, pitch, yaw, thrust_n)))
-            return []
-        if mid == M.MAVLINK_MSG_ID_SET_END_EFFECTOR_POSITION_TARGET:
-            if msg.coordinate_frame == M.MAV_FRAME_LOCAL_NED:
-                pos = (msg.x, msg.y, msg.z)
-            elif msg.coordinate_frame in (M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-                pos = self._global_to_local(msg.lat_int, msg.lon_int, msg.z, True, msg.coordinate_frame)
-                if isinstance(pos, Result):
-                    return [statustext(M.MAV_SEVERITY_WARNING, f"Offboard EE target: {pos.reason}")]
-            else:
-                return [statustext(M.MAV_SEVERITY_WARNING, f"Offboard EE target: frame {msg.coordinate_frame} unsupported")]
-            cur = self.v.core.bus.ee_target
-            yaw = (cur.yaw_rad if cur else 0.0) if msg.type_mask & 1 else msg.yaw
-            pitch = (cur.pitch_rad if cur else 0.0) if msg.type_mask & 2 else msg.pitch
-            target = EeTarget(tuple(pos), yaw, pitch)
-            problem = c.ee_target_problem(target)
-            if problem:
-                return [statustext(M.MAV_SEVERITY_WARNING, f"Offboard EE target rejected: {problem}")]
-            c.offboard_setpoint(now_us, OffboardSetpoint(now_us, "ee", target))
-            return []
-        mask = msg.type_mask
-        if mask & FORCE_SET:
-            return [statustext(M.MAV_SEVERITY_WARNING, "Offboard: force setpoints not supported")]
-        if mid == M.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT:
-            if mask & POS_IGNORE == POS_IGNORE:
-                return [statustext(M.MAV_SEVERITY_WARNING, "Offboard: global setpoints need a position")]
-            pos = self._global_to_local(msg.lat_int, msg.lon_int, msg.alt, True, msg.coordinate_frame)
-            if isinstance(pos, Result):
-                return [statustext(M.MAV_SEVERITY_WARNING, f"Offboard: {pos.reason}")]
-            kind, data = "position", pos
-        else:
-            if msg.coordinate_frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_NED):
-                return [statustext(M.MAV_SEVERITY_WARNING, f"Offboard: frame {msg.coordinate_frame} not supported")]
-            if mask & POS_IGNORE != POS_IGNORE:
-                # Honour the mask, not the values: an ignored axis keeps the current target.
-                here = c.offboard_position_reference()
-                data = tuple(here[i] if mask & (1 << i) else (msg.x, msg.y, msg.z)[i] for i in range(3))
-                kind = "position"
-            elif mask & VEL_IGNORE != VEL_IGNORE:
-                vel = (msg.vx, msg.vy, msg.vz)
-                if msg.coordinate_frame == M.MAV_FRAME_BODY_NED:
-                    yaw = self.v.core.bus.state.yaw_rad if self.v.core.bus.state else 0.0
-                    cy, sy = math.cos(yaw), math.sin(yaw)
-                    vel = (cy * vel[0] - sy * vel[1], sy * vel[0] + cy * vel[1], vel[2])
-                kind, data = "velocity", vel
-            else:
-                return [statustext(M.MAV_SEVERITY_WARNING, "Offboard: acceleration-only setpoints not supported")]
-        if not all(math.isfinite(x) for x in data):
-            return [statustext(M.MAV_SEVERITY_WARNING, "Offboard: non-finite setpoint ignored")]
-        if kind == "position" and c.geofence_violation(data):
-            return [statustext(M.MAV_SEVERITY_WARNING, f"Offboard setpoint rejected: {c.geofence_violation(data)}")]
-        yaw = msg.yaw if not mask & YAW_IGNORE and math.isfinite(msg.yaw) else math.nan
-        c.offboard_setpoint(now_us, OffboardSetpoint(now_us, kind, tuple(data), yaw))
-        return []
-
-    # -- outgoing ----------------------------------------------------------------------------
     def broadcast(self, msg) -> None:
         self._broadcast.append(msg)
 

@@ -67,7 +67,7 @@ def test_rates_and_gains_have_their_units():
     """Units are declared where a physical quantity is meant (spot checks)."""
     assert DEFS_BY_NAME["SCH_ATT_HZ"].unit == "Hz"
     assert DEFS_BY_NAME["VEH_MASS_KG"].unit == "kg"
-    assert DEFS_BY_NAME["POS_TILT_MAX"].unit == "deg"
+    assert DEFS_BY_NAME["MPC_TILTMAX_AIR"].unit == "deg"
     assert DEFS_BY_NAME["AM_TAU_MAX_NM"].unit == "N m"
 
 
@@ -118,9 +118,9 @@ def test_set_accepts_valid_values_and_casts_int32():
     assert s.set("SCH_ATT_HZ", 500.0) == 500
     assert isinstance(s["SCH_ATT_HZ"], int)
     # Range ends are inclusive
-    d = DEFS_BY_NAME["POS_TILT_MAX"]
-    assert s.set("POS_TILT_MAX", d.max) == d.max
-    assert s.set("POS_TILT_MAX", d.min) == d.min
+    d = DEFS_BY_NAME["MPC_TILTMAX_AIR"]
+    assert s.set("MPC_TILTMAX_AIR", d.max) == d.max
+    assert s.set("MPC_TILTMAX_AIR", d.min) == d.min
 
 
 def test_get_unknown_raises_param_error():

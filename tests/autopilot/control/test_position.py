@@ -202,27 +202,75 @@ def test_thrust_is_limited_to_zero_and_maximum():
 
 # -- limits -----------------------------------------------------------------------------------
 
+def _tilt(d) -> float:
+    return math.acos(math.cos(d.roll_rad) * math.cos(d.pitch_rad))
+
+
 @pytest.mark.parametrize("ref", [(100.0, 0.0, 0.0), (-100.0, 0.0, 0.0), (0.0, 100.0, 0.0), (0.0, -100.0, 0.0),
-                                 (100.0, -100.0, 0.0)])
-def test_tilt_setpoint_is_clamped_to_tilt_max(ref):
-    """POS_TILT_MAX limits each of roll and pitch demands (35 deg by default)."""
+                                 (100.0, -100.0, 0.0), (100.0, 30.0, 0.0)])
+def test_tilt_angle_is_clamped_to_mpc_tiltmax_air_keeping_its_direction(ref):
+    """MPC_TILTMAX_AIR limits the tilt angle acos(cos roll cos pitch), as PX4's limitTilt, not each
+    angle: a diagonal demand is scaled down with the ratio of its two angles kept."""
     d = demand(pos_ref=ref)
-    tilt = PAPER.tilt_max_rad
-    assert abs(d.roll_rad) <= tilt + 1e-12 and abs(d.pitch_rad) <= tilt + 1e-12
-    assert max(abs(d.roll_rad), abs(d.pitch_rad)) == pytest.approx(tilt)
-    # The direction survives the clamp
+    free = demand(pos_ref=ref, gains=replace(PAPER, tilt_max_rad=math.radians(89.9)))
+    assert _tilt(d) == pytest.approx(PAPER.tilt_max_rad, abs=1e-6)
+    if ref[0] and ref[1]:
+        assert d.roll_rad / d.pitch_rad == pytest.approx(free.roll_rad / free.pitch_rad, rel=1e-6)
     if ref[0]:
         assert math.copysign(1.0, d.pitch_rad) == -math.copysign(1.0, ref[0])
     if ref[1]:
         assert math.copysign(1.0, d.roll_rad) == math.copysign(1.0, ref[1])
 
 
+def test_a_demand_below_the_tilt_limit_is_the_per_axis_atan_exactly():
+    """Below the limit nothing is scaled: pitch = -atan(u_x / g), roll = atan(u_y / g), bit for bit."""
+    d = demand(pos_ref=(0.1, 0.1, 0.0))
+    assert d.pitch_rad == -math.atan(PAPER.kp_x * 0.1 / G)
+    assert d.roll_rad == math.atan(-PAPER.kp_y * 0.1 / G)
+
+
 def test_custom_tilt_limit():
-    """A smaller tilt limit (10 deg) is honoured."""
+    """A smaller tilt limit (10 deg) is honoured on the tilt angle; equal demands stay equal."""
     g = replace(PAPER, tilt_max_rad=math.radians(10.0))
     d = demand(pos_ref=(5.0, 5.0, 0.0), gains=g)
-    assert d.pitch_rad == pytest.approx(-math.radians(10.0))
-    assert d.roll_rad == pytest.approx(math.radians(10.0))
+    assert _tilt(d) == pytest.approx(math.radians(10.0), abs=1e-6)
+    assert d.roll_rad == pytest.approx(-d.pitch_rad)
+
+
+def test_acceleration_feed_forward_gives_the_reference_acceleration_with_no_error():
+    """POS_ACC_FF: on a reference it follows exactly (no error, matched velocity and, for the xy Kdd
+    term, matched measured acceleration), the demand is the reference acceleration itself: north
+    2 m/s^2 pitches to -atan(2 / g), east rolls to +atan(2 / g), up 1 m/s^2 adds m * 1 N of thrust."""
+    g = replace(PositionGains(), vel_ff=1.0, acc_ff=1.0)
+    an, ae = (2.0, 0.0, 0.0), (0.0, 2.0, 0.0)
+    north = PositionPid(g).update(ZERO, ZERO, an, 0.0, 0.0, 0.0, ZERO, ZERO, 0.0, an)
+    east = PositionPid(g).update(ZERO, ZERO, ae, 0.0, 0.0, 0.0, ZERO, ZERO, 0.0, ae)
+    up = PositionPid(g).update(ZERO, ZERO, ZERO, 0.0, 0.0, 0.0, ZERO, ZERO, 0.0, (0.0, 0.0, -1.0))
+    assert north.pitch_rad == pytest.approx(-math.atan(2.0 / G)) and north.roll_rad == pytest.approx(0.0)
+    assert east.roll_rad == pytest.approx(math.atan(2.0 / G)) and east.pitch_rad == pytest.approx(0.0)
+    assert up.thrust_n == pytest.approx(M * (G + 1.0))
+    # And facing east (yaw 90 deg) a northward acceleration is to the left: roll left
+    left = PositionPid(g).update(ZERO, ZERO, an, math.pi / 2, 0.0, 0.0, ZERO, ZERO, 0.0, an)
+    assert left.roll_rad == pytest.approx(-math.atan(2.0 / G)) and left.pitch_rad == pytest.approx(0.0, abs=1e-12)
+
+
+def test_acceleration_feed_forward_is_off_in_the_paper_gains():
+    """The paper preset has no acceleration feed-forward: a reference acceleration changes nothing."""
+    a = demand(pos_ref=(0.1, 0.0, 0.0))
+    b = PositionPid(PAPER).update(ZERO, ZERO, ZERO, 0.0, 0.0, 0.0, (0.1, 0.0, 0.0), ZERO, 0.0, (3.0, 1.0, -2.0),
+                                  (5.0, 5.0, 5.0))
+    assert a == b
+    assert ParamStore("paper")["POS_ACC_FF"] == 0.0 and ParamStore("tuned")["POS_ACC_FF"] == 1.0
+
+
+def test_jerk_gives_the_tilt_rate_feed_forward_with_the_right_signs():
+    """The reference jerk is fed forward as the rate of the feed-forward tilt: a growing northward
+    acceleration pitches down (negative pitch rate), a growing eastward one rolls right."""
+    g = replace(PositionGains(), vel_ff=1.0, acc_ff=1.0)
+    d = PositionPid(g).update(ZERO, ZERO, ZERO, 0.0, 0.0, 0.0, ZERO, ZERO, 0.0, ZERO, (G, 0.0, 0.0))
+    assert d.pitch_rate_rad_s == pytest.approx(-1.0) and d.roll_rate_rad_s == pytest.approx(0.0)
+    d = PositionPid(g).update(ZERO, ZERO, ZERO, 0.0, 0.0, 0.0, ZERO, ZERO, 0.0, ZERO, (0.0, G, 0.0))
+    assert d.roll_rate_rad_s == pytest.approx(1.0) and d.pitch_rate_rad_s == pytest.approx(0.0)
 
 
 # -- feed-forward, window, clamp --------------------------------------------------------------

@@ -272,7 +272,7 @@ class Sim:
     def snapshot(self) -> dict:
         return {"armed": self.armed, "nav": self.nav, "landed_state": self.commander.landed_state,
                 "pos": self.pos, "ee_target": self.core.bus.ee_target,
-                "position_target": self.core.bus.position_target,
+                "trajectory_setpoint": self.core.bus.trajectory_setpoint,
                 "mission": list(self.vehicle.missions.items(0))}
 
     def describe(self) -> str:

@@ -26,6 +26,9 @@ LOCAL_NED = M.MAV_FRAME_LOCAL_NED
 REL_ALT_INT = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 R = M  # enums
 
+# The geofence is off by default (PX4's GF_MAX_* = 0); the fence cases set it.
+FENCE = {"params": {"GF_MAX_HOR_DIST": 50.0, "GF_MAX_VER_DIST": 20.0}}
+
 TELEMETRY = {"HEARTBEAT", "SYS_STATUS", "EXTENDED_SYS_STATE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED",
              "ATTITUDE", "ATTITUDE_QUATERNION", "GPS_RAW_INT", "BATTERY_STATUS", "HOME_POSITION", "ALTITUDE",
              "VFR_HUD", "ESTIMATOR_STATUS", "SYSTEM_TIME", "MISSION_CURRENT", "END_EFFECTOR_STATE",
@@ -160,8 +163,8 @@ def ee_sp(x, y, z, yaw=0.0, pitch=0.0):
     return M.MAVLink_set_end_effector_position_target_message(0, 1, 1, LOCAL_NED, 0, x, y, z, 0, 0, yaw, pitch)
 
 
-def att_sp(q, thrust, mask=7):
-    return M.MAVLink_set_attitude_target_message(0, 1, 1, mask, q, 0.0, 0.0, 0.0, thrust)
+def att_sp(q, thrust, mask=7, rates=(0.0, 0.0, 0.0)):
+    return M.MAVLink_set_attitude_target_message(0, 1, 1, mask, q, *rates, thrust)
 
 
 def garbage(n, seed=1):
@@ -243,7 +246,7 @@ GROUND = [
          mission_ack_is(R.MAV_MISSION_INVALID_PARAM7)),
     Case("mission-ee-fence", "mission EE waypoint 55 m from home (GF_MAX_HOR_DIST 50 m)", "ground",
          upload(with_bad_ee(lambda s: ee_item(s, 1, 55.0, 0.0, s.home[2] - 2.0))),
-         mission_ack_is(R.MAV_MISSION_INVALID_PARAM5_X)),
+         mission_ack_is(R.MAV_MISSION_INVALID_PARAM5_X), extra=FENCE),
     Case("mission-ee-pitch", "mission EE waypoint with pitch 85 deg (beyond the arm)", "ground",
          upload(with_bad_ee(lambda s: ee_item(s, 1, 0.45, 0.1, s.home[2] - 2.0, pitch=85.0))),
          mission_ack_is(R.MAV_MISSION_INVALID_PARAM3)),
@@ -299,7 +302,7 @@ FLYING = [
          both(ack_is(M.MAV_CMD_DO_SET_ACTUATOR, R.MAV_RESULT_DENIED), text_has("outside -1..1"))),
     Case("ee-fence", "45080 EE waypoint 60 m north (GF_MAX_HOR_DIST 50 m)", "flying",
          lambda s: s.send(s.command_long(EE_WAYPOINT, 0, 0, 0, 0, *ee_here(s, dn=60.0))),
-         both(ack_is(EE_WAYPOINT, R.MAV_RESULT_DENIED), text_has("GF_MAX_HOR"))),
+         both(ack_is(EE_WAYPOINT, R.MAV_RESULT_DENIED), text_has("GF_MAX_HOR")), extra=FENCE),
     Case("ee-floor", "45080 EE waypoint at home level (below EE_MIN_ALT)", "flying",
          lambda s: s.send(s.command_long(EE_WAYPOINT, 0, 0, 0, 0, *ee_here(s)[:2], s.home[2])),
          both(ack_is(EE_WAYPOINT, R.MAV_RESULT_DENIED), text_has("minim"))),
@@ -308,15 +311,15 @@ FLYING = [
          both(ack_is(EE_WAYPOINT, R.MAV_RESULT_DENIED), text_has("pitch"))),
     Case("ee-nan", "45080 EE waypoint with every param NaN", "flying", cmd(EE_WAYPOINT, *[NAN] * 7),
          both(ack_is(EE_WAYPOINT, R.MAV_RESULT_DENIED), text_has("finite"))),
-    Case("reposition-fence", "DO_REPOSITION 60 m north", "flying",
+    Case("reposition-fence", "DO_REPOSITION 60 m north (GF_MAX_HOR_DIST 50 m)", "flying",
          cmd_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL_INT, NAN, 1, where=lambda s: (60.0, 0.0, 2.0)),
-         both(ack_is(M.MAV_CMD_DO_REPOSITION, R.MAV_RESULT_DENIED), text_has("GF_MAX_HOR"))),
+         both(ack_is(M.MAV_CMD_DO_REPOSITION, R.MAV_RESULT_DENIED), text_has("GF_MAX_HOR")), extra=FENCE),
     Case("reposition-lat", "DO_REPOSITION to latitude 91 deg", "flying",
          cmd_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL_INT, NAN, 1, NAN, NAN, 910_000_000, 85_455_940, 490.0),
          ack_is(M.MAV_CMD_DO_REPOSITION, R.MAV_RESULT_DENIED)),
     Case("reposition-up", "DO_REPOSITION 30 m above home (GF_MAX_VER_DIST 20 m)", "flying",
          cmd_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL_INT, NAN, 1, where=lambda s: (0.0, 0.0, 30.0)),
-         both(ack_is(M.MAV_CMD_DO_REPOSITION, R.MAV_RESULT_DENIED), text_has("GF_MAX_VER"))),
+         both(ack_is(M.MAV_CMD_DO_REPOSITION, R.MAV_RESULT_DENIED), text_has("GF_MAX_VER")), extra=FENCE),
     Case("stabilized-in-air", "DO_SET_MODE [129, 7, 0] (STABILIZED) while hovering", "flying",
          cmd(M.MAV_CMD_DO_SET_MODE, 129, 7, 0),
          ack_is(M.MAV_CMD_DO_SET_MODE, R.MAV_RESULT_TEMPORARILY_REJECTED)),
@@ -330,23 +333,26 @@ OFFBOARD = [
     Case("sp-nan", "SET_POSITION_TARGET_LOCAL_NED (mask 2552) with x = NaN", "offboard",
          message(lambda s: pos_sp(NAN, 0.0, s.extra_hold[2])), text_has("non-finite")),
     Case("sp-fence", "position setpoint 60 m north (GF_MAX_HOR_DIST 50 m)", "offboard",
-         message(lambda s: pos_sp(60.0, 0.0, s.extra_hold[2])), text_has("rejected", "GF_MAX_HOR")),
+         message(lambda s: pos_sp(60.0, 0.0, s.extra_hold[2])), text_has("rejected", "GF_MAX_HOR"), extra=FENCE),
     Case("sp-ceiling", "position setpoint 25 m above home (GF_MAX_VER_DIST 20 m)", "offboard",
-         message(lambda s: pos_sp(0.0, 0.0, s.home[2] - 25.0)), text_has("rejected", "GF_MAX_VER")),
+         message(lambda s: pos_sp(0.0, 0.0, s.home[2] - 25.0)), text_has("rejected", "GF_MAX_VER"), extra=FENCE),
     Case("sp-vel-nan", "velocity setpoint (mask 2503) with vz = NaN", "offboard",
          message(lambda s: pos_sp(0, 0, 0, mask=2503, vx=0.5, vz=NAN)), text_has("non-finite")),
     Case("sp-frame", "SET_POSITION_TARGET_LOCAL_NED in frame 3 (GLOBAL_RELATIVE_ALT)", "offboard",
          message(lambda s: pos_sp(1.0, 0.0, s.extra_hold[2], frame=3)), text_has("frame 3")),
-    Case("sp-force", "position setpoint with the FORCE bit (512) set", "offboard",
-         message(lambda s: pos_sp(1.0, 0.0, s.extra_hold[2], mask=2552 | 512)), text_has("force")),
-    Case("att-rates", "SET_ATTITUDE_TARGET body-rate setpoint (mask 128)", "offboard",
-         message(lambda s: att_sp([1.0, 0.0, 0.0, 0.0], 0.5, mask=128)), text_has("body-rate")),
+    Case("sp-force", "acceleration setpoint with the FORCE bit (512) set (mask 2623)", "offboard",
+         message(lambda s: pos_sp(0.0, 0.0, 0.0, mask=2623)), text_has("force")),
+    Case("att-rates-nan", "SET_ATTITUDE_TARGET body-rate setpoint (mask 128) with a NaN roll rate", "offboard",
+         message(lambda s: att_sp([1.0, 0.0, 0.0, 0.0], 0.5, mask=128, rates=(NAN, 0.0, 0.0))),
+         text_has("body-rate")),
+    Case("att-thrust-body", "SET_ATTITUDE_TARGET with THRUST_BODY_SET (mask 32)", "offboard",
+         message(lambda s: att_sp([1.0, 0.0, 0.0, 0.0], 0.5, mask=32 | 7)), text_has("thrust_body")),
     Case("ee-sp-floor", "SET_END_EFFECTOR_POSITION_TARGET 0.2 m below home level", "offboard",
          message(lambda s: ee_sp(*ee_here(s)[:2], s.home[2] + 0.2)), text_has("EE target rejected", "below")),
     Case("ee-sp-nan", "SET_END_EFFECTOR_POSITION_TARGET with y = NaN", "offboard",
          message(lambda s: ee_sp(ee_here(s)[0], NAN, ee_here(s)[2])), text_has("EE target rejected", "finite")),
-    Case("ee-sp-fence", "SET_END_EFFECTOR_POSITION_TARGET 60 m north", "offboard",
-         message(lambda s: ee_sp(*ee_here(s, dn=60.0))), text_has("EE target rejected", "GF_MAX_HOR")),
+    Case("ee-sp-fence", "SET_END_EFFECTOR_POSITION_TARGET 60 m north (GF_MAX_HOR_DIST 50 m)", "offboard",
+         message(lambda s: ee_sp(*ee_here(s, dn=60.0))), text_has("EE target rejected", "GF_MAX_HOR"), extra=FENCE),
     Case("ee-sp-pitch", "SET_END_EFFECTOR_POSITION_TARGET with pitch 85 deg", "offboard",
          message(lambda s: ee_sp(*ee_here(s, dn=0.05), pitch=math.radians(85))), text_has("EE target rejected",
                                                                                           "pitch")),
@@ -355,8 +361,8 @@ OFFBOARD = [
 
 # -- the runner ------------------------------------------------------------------------------------------
 
-def start(make_sim, kind):
-    sim = make_sim("ground")
+def start(make_sim, kind, params=None):
+    sim = make_sim("ground", overrides=params)
     sim.fly(0.5)
     if kind == "ground":
         return sim
@@ -372,10 +378,16 @@ def start(make_sim, kind):
     return sim
 
 
+def setpoint_of(sim):
+    """What the body setpoint asks for (not when it was sent): position, velocity, acceleration, yaw."""
+    sp = sim.core.bus.trajectory_setpoint
+    return None if sp is None else tuple(str(v) for v in (*sp.pos_ned_m, *sp.vel_ned_m_s, *sp.acc_ned_m_s2, sp.yaw_rad))
+
+
 def snapshot(sim):
     return {"armed": sim.armed, "nav": sim.nav, "landed_state": sim.commander.landed_state,
             "mission": sim.vehicle.missions.items(0), "params": sim.params.as_dict(),
-            "position_target": sim.core.bus.position_target, "ee_target": sim.core.bus.ee_target,
+            "trajectory_setpoint": setpoint_of(sim), "ee_target": sim.core.bus.ee_target,
             "joint_target": sim.core.bus.joint_target}
 
 
@@ -386,7 +398,7 @@ def ids(cases):
 @pytest.mark.parametrize("case", GROUND + FLYING + OFFBOARD, ids=ids(GROUND + FLYING + OFFBOARD))
 def test_bad_input_gets_its_reply_and_leaves_the_vehicle_as_it_was(case, make_sim, bad_input_table, replies_text):
     # Given a vehicle landed and disarmed, hovering in hold, or in OFFBOARD at a streamed setpoint
-    sim = start(make_sim, case.start)
+    sim = start(make_sim, case.start, case.extra.get("params"))
     before = snapshot(sim)
     p0 = sim.truth_pos
     moved = [0.0, 0.0]  # horizontal, vertical (truth)
@@ -415,9 +427,9 @@ def test_bad_input_gets_its_reply_and_leaves_the_vehicle_as_it_was(case, make_si
     # ... and the vehicle is as it was
     if case.unchanged:
         now = snapshot(sim)
-        for key in ("armed", "nav", "landed_state", "mission", "params", "position_target", "ee_target",
+        for key in ("armed", "nav", "landed_state", "mission", "params", "trajectory_setpoint", "ee_target",
                     "joint_target"):
-            if key in ("position_target", "ee_target") and case.start == "ground":
+            if key in ("trajectory_setpoint", "ee_target") and case.start == "ground":
                 continue  # on the ground the reference follows the resting vehicle
             assert now[key] == before[key], (key, before[key], now[key])
         limit = (0.01, 0.01) if case.start == "ground" else (0.05, 0.08)

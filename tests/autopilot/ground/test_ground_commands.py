@@ -236,22 +236,25 @@ def test_land_descends_at_land_speed_and_detects_the_landing_only_on_the_ground(
 # -- modes -----------------------------------------------------------------------------------
 
 def test_hold_via_do_set_mode_stops_a_reposition_and_keeps_position(flying_sim):
-    # Given a vehicle flying to a point 3 m north (DO_REPOSITION)
+    # Given a vehicle flying to a point 30 m north (DO_REPOSITION)
     sim = flying_sim
-    x, y, alt = global_of(sim, 3.0, 0.0, sim.home[2] - 2.0)
+    x, y, alt = global_of(sim, 30.0, 0.0, sim.home[2] - 2.0)
     assert sim.command_int(REPOSITION, M.MAV_FRAME_GLOBAL_INT, NAN, 1, NAN, NAN, x, y, alt).result == OK
     sim.fly(1.5)
     assert sim.state.vel_ned_m_s[0] > 0.3
     where = sim.pos
     # When MAVSDK's hold() sends DO_SET_MODE [1|128, 4, 3]
     ack = sim.set_mode(4, 3)
-    sim.fly(2.0)
+    track = []
+    sim.fly(5.0, hook=lambda s: track.append(s.pos[0]))
     stopped = sim.pos
     sim.fly(2.0)
-    # Then it is ACCEPTED, AUTO LOITER is reported, and the vehicle stops near where it was and stays
+    # Then it is ACCEPTED, AUTO LOITER is reported, and the vehicle brakes (MPC_ACC_HOR, MPC_JERK_AUTO)
+    # to a stop ahead of where it was, far short of the point, without flying back, and stays there
     assert ack.result == OK and sim.nav == "LOITER"
-    assert horizontal(stopped, where) < 0.5
-    assert horizontal(sim.pos, stopped) < 0.05 and abs(sim.pos[0] - 3.0) > 1.0
+    assert where[0] < stopped[0] < 15.0
+    assert max(track) - stopped[0] < 0.1
+    assert horizontal(sim.pos, stopped) < 0.05
     assert sim.heartbeat().custom_mode == (4 << 16) | (3 << 24)
 
 
@@ -326,7 +329,7 @@ def test_set_mode_message_with_a_px4_custom_mode_switches_mode(flying_sim):
     mark = sim.send(M.MAVLink_set_mode_message(1, hb.base_mode | 1, (4 << 16) | (3 << 24)))
     sim.fly(1.1)
     assert sim.nav == "LOITER" and sim.heartbeat(mark).custom_mode == (4 << 16) | (3 << 24)
-    assert sim.armed and sim.height() > 1.5
+    assert sim.armed and sim.height() > 1.0  # 1.1 s of LAND at MPC_LAND_SPEED 0.7 m/s
 
 
 @pytest.mark.parametrize("main, name", [(1, "MANUAL"), (2, "ALTCTL"), (5, "ACRO"), (7, "STABILIZED")])
@@ -450,9 +453,10 @@ def test_end_effector_waypoint_command_moves_the_end_effector_to_the_point(flyin
     ack = sim.command(EE_WAYPOINT, 0, 0, 0, 0, *target)
     reached = sim.fly(12.0, until=lambda: math.dist(sim.ee(), target) < 0.003)
     # Then it is ACCEPTED, the mode is hold, and the vehicle's own EE estimate converges within a few mm
-    # (and the truth agrees)
+    # and stays there once settled (and the truth agrees)
     assert ack.result == OK and sim.nav == "LOITER"
     assert reached, math.dist(sim.ee(), target)
+    sim.fly(2.0)
     errs = []
     sim.fly(1.0, hook=lambda s: errs.append(math.dist(s.ee(), target)))
     assert max(errs) < 0.005

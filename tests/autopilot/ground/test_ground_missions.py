@@ -102,9 +102,10 @@ def test_the_end_effector_waypoint_hold_time_is_flown_before_the_next_item(groun
     ("above GF_MAX_VER_DIST", M.MAV_MISSION_INVALID_PARAM7),
     ("pitch beyond the arm's reach", M.MAV_MISSION_INVALID_PARAM3),
 ])
-def test_an_ee_waypoint_outside_the_workspace_is_rejected_at_upload(ground_sim, case, expected):
-    # Given a valid mission on board
-    sim = ground_sim
+def test_an_ee_waypoint_outside_the_workspace_is_rejected_at_upload(make_sim, case, expected):
+    # Given a valid mission on board, and a geofence (off by default, as PX4's) of 50 m / 20 m
+    sim = make_sim("ground", overrides={"GF_MAX_HOR_DIST": 50.0, "GF_MAX_VER_DIST": 20.0})
+    sim.fly(0.5)
     good = [takeoff_item(sim), ee_item(sim, 1, 0.45, 0.1, sim.home[2] - 2.0), land_item(sim, 2)]
     assert sim.upload(good).type == M.MAV_MISSION_ACCEPTED
     old = sim.vehicle.missions.items(0)

@@ -117,17 +117,35 @@ def test_offboard_velocity_setpoints_give_the_commanded_speed_at_any_stream_rate
     assert sim.pos[0] - p0[0] == pytest.approx(1.5, rel=0.25)
 
 
-def test_offboard_position_setpoint_honours_the_per_axis_ignore_bits(flying_sim):
+def test_offboard_setpoint_honours_the_per_axis_ignore_bits(flying_sim):
     # Given a vehicle in OFFBOARD holding (1.0, 0.5) at 2 m
     sim = flying_sim
     hold = (1.0, 0.5, sim.home[2] - 2.0)
     start_offboard(sim, pos_sp(*hold))
     stream(sim, pos_sp(*hold), 4.0)
-    # When a setpoint commands only z (x and y ignored, their fields 0.0)
-    stream(sim, pos_sp(0.0, 0.0, sim.home[2] - 2.5, mask=POSITION_MASK | 1 | 2), 3.0)
-    # Then it climbs to the new z and keeps its horizontal position
+    # When a setpoint gives z as a position and x, y as a velocity of 0 (x, y, vz ignored: their
+    # fields hold garbage the vehicle must not read)
+    mask = 1 | 2 | 32 | (0b111 << 6) | 2048
+    stream(sim, pos_sp(50.0, -50.0, sim.home[2] - 2.5, mask=mask, vx=0.0, vy=0.0, vz=3.0), 3.0)
+    # Then it climbs to the new z and stays where it was horizontally
     assert math.hypot(sim.pos[0] - 1.0, sim.pos[1] - 0.5) < 0.15
     assert sim.pos[2] == pytest.approx(sim.home[2] - 2.5, abs=0.1)
+
+
+def test_offboard_setpoint_with_an_axis_left_out_is_flown_as_px4_failsafe_setpoint(flying_sim):
+    # Given a vehicle in OFFBOARD holding (1.0, 0.5) at 2 m
+    sim = flying_sim
+    hold = (1.0, 0.5, sim.home[2] - 2.0)
+    start_offboard(sim, pos_sp(*hold))
+    stream(sim, pos_sp(*hold), 4.0)
+    mark = sim.mark()
+    # When a setpoint commands only z (x and y ignored, no velocity or acceleration for them)
+    stream(sim, pos_sp(0.0, 0.0, sim.home[2] - 2.5, mask=POSITION_MASK | 1 | 2), 3.0)
+    # Then, as PX4's PositionControl input check, it is not flown: the vehicle stops and holds where
+    # it is (z included), and a STATUSTEXT says why
+    assert any("invalid setpoint" in t for t in sim.texts(mark))
+    assert math.dist(sim.pos, hold) < 0.1
+    assert sim.nav == "OFFBOARD"
 
 
 def test_offboard_attitude_setpoint_with_thrust_is_accepted_and_flown(flying_sim):
@@ -208,7 +226,7 @@ def test_offboard_nan_position_setpoint_is_ignored_with_a_statustext(flying_sim,
     hold = (0.0, 0.0, sim.home[2] - 2.0)
     start_offboard(sim, pos_sp(*hold))
     stream(sim, pos_sp(*hold), 1.0)
-    before = sim.core.bus.position_target
+    before = sim.core.bus.trajectory_setpoint
     coords = dict(zip("xyz", hold))
     coords[field] = NAN
     mark = sim.mark()
@@ -217,13 +235,15 @@ def test_offboard_nan_position_setpoint_is_ignored_with_a_statustext(flying_sim,
     stream(sim, pos_sp(*hold), 1.0)
     # Then a STATUSTEXT says it was ignored and the target did not change
     assert any("non-finite" in t or "ignored" in t for t in sim.texts(mark))
-    assert sim.core.bus.position_target.pos_ned_m == before.pos_ned_m
+    assert sim.core.bus.trajectory_setpoint.pos_ned_m == before.pos_ned_m
     assert sim.nav == "OFFBOARD" and math.dist(sim.pos, hold) < 0.1
 
 
-def test_offboard_position_outside_the_geofence_is_rejected_with_a_statustext(flying_sim):
+def test_offboard_position_outside_the_geofence_is_rejected_with_a_statustext(make_sim):
     # Given a vehicle in OFFBOARD and GF_MAX_HOR_DIST = 50 m
-    sim = flying_sim
+    sim = make_sim("ground", overrides={"GF_MAX_HOR_DIST": 50.0})
+    sim.fly(0.5)
+    sim.takeoff()
     hold = (0.0, 0.0, sim.home[2] - 2.0)
     start_offboard(sim, pos_sp(*hold))
     stream(sim, pos_sp(*hold), 0.5)
@@ -234,7 +254,7 @@ def test_offboard_position_outside_the_geofence_is_rejected_with_a_statustext(fl
     stream(sim, pos_sp(*hold), 1.0)
     # Then it is rejected with a STATUSTEXT naming the fence and the vehicle stays
     assert any("rejected" in t and "GF_MAX_HOR" in t for t in sim.texts(mark))  # STATUSTEXT: 50 chars
-    assert sim.core.bus.position_target.pos_ned_m == pytest.approx(hold, abs=1e-6)
+    assert sim.core.bus.trajectory_setpoint.pos_ned_m == pytest.approx(hold, abs=1e-6)
     assert math.dist(sim.pos, hold) < 0.1
 
 
