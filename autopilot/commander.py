@@ -25,6 +25,7 @@ import math
 
 from mavlink_dialect import mavlink
 
+from autopilot.control.shaping import TranslationShaper
 from autopilot.core import FlightCore
 from autopilot.geo import LocalOrigin
 from autopilot.geofence import Geofence
@@ -178,10 +179,14 @@ class Commander:
     def stopping_point(self, limits) -> tuple[float, float, float]:
         """Where the body reference comes to rest braking now within `limits` (the estimate when
         there is no body reference yet)."""
+        shaper = self.core.reference.translation
         if self.core.bus.reference is None or not self.core.reference.body_active:
             st = self.core.bus.state
-            return st.pos_ned_m if st is not None else (0.0, 0.0, 0.0)
-        return self.core.reference.translation.stopping_point(limits)
+            if st is None:
+                return (0.0, 0.0, 0.0)
+            shaper = TranslationShaper(shaper.dt_s)  # from the vehicle's own motion
+            shaper.reset(st.pos_ned_m, st.vel_ned_m_s)
+        return shaper.stopping_point(limits)
 
     def shaper_locked(self) -> bool:
         """The body reference has reached the mode's setpoint (and follows it)."""

@@ -52,6 +52,7 @@ from autopilot.topics import (
 )
 
 STATE_SOURCES = ("estimated", "truth")
+JERK_LP_S = 0.1  # time constant of the body reference's jerk trend (tilt-rate feed-forward)
 
 
 class ReferenceShell:
@@ -85,6 +86,9 @@ class ReferenceShell:
         self.translation = TranslationShaper(dt_s)
         self.heading = YawShaper(dt_s)
         self._body_active = False
+        self._from_state = False
+        self._dt_s = dt_s
+        self._jerk = [0.0, 0.0, 0.0]
         self.default_limits = motion_limits(params, "auto")
 
     @property
@@ -120,21 +124,27 @@ class ReferenceShell:
         if bus.joint_target is not None:
             self._hold_q = bus.joint_target
         if not self._body_active:
-            ref = bus.reference
+            ref = None if self._from_state else bus.reference
+            self._from_state = False
             if ref is not None and all(math.isfinite(v) for v in (*ref.pos_ned_m, *ref.vel_ned_m_s, ref.yaw_rad)):
                 self.translation.reset(ref.pos_ned_m, ref.vel_ned_m_s, ref.acc_ned_m_s2)
                 self.heading.reset(ref.yaw_rad, ref.yaw_rate_rad_s)
             else:
                 self.translation.reset(st.pos_ned_m, st.vel_ned_m_s)
                 self.heading.reset(st.yaw_rad)
+            self._jerk = [0.0, 0.0, 0.0]
             self._body_active = True
         lim = sp.limits or self.default_limits
         m = self.translation.update(now_us, sp, lim)
+        # The jerk of a time-optimal plan is bang-bang while it chases a changing setpoint: its trend
+        # (low-passed over JERK_LP_S) is what the tilt-rate feed-forward needs, not each switch.
+        k = min(1.0, self._dt_s / JERK_LP_S)
+        self._jerk = [j + k * (x - j) for j, x in zip(self._jerk, m.jerk_ned_m_s3)]
         y = self.heading.update(now_us, sp.yaw_rad, sp.yaw_rate_rad_s, sp.time_us, lim.yaw_rate_rad_s,
                                 lim.yaw_acc_rad_s2)
         nan3 = (math.nan, math.nan, math.nan)
         bus.reference = Reference(now_us, m.pos_ned_m, m.vel_ned_m_s, y.yaw_rad, self._hold_q, nan3, (),
-                                  m.acc_ned_m_s2, y.yaw_rate_rad_s, m.jerk_ned_m_s3)
+                                  m.acc_ned_m_s2, y.yaw_rate_rad_s, tuple(self._jerk))
 
     def configure(self, params: ParamStore) -> None:
         """New gains and limits, keeping the reference and the CLIK state."""
@@ -149,6 +159,13 @@ class ReferenceShell:
         bus = self.bus
         st, js = bus.state, bus.joints
         if st is None:
+            return
+        if bus.attitude_target is not None:
+            # Attitude control: no position reference; the body reference restarts from the state
+            # when the position loop takes over again.
+            self._body_active = False
+            self._from_state = True
+            bus.reference = None
             return
         if js is None or bus.trajectory_setpoint is not None:
             self._run_body_mode(now_us, st)

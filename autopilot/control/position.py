@@ -130,7 +130,7 @@ class PositionPid:
         u_z = g.kp_z * (e_u + g.ki_z * self.i_up - g.kd_z * v_u) / (1.0 + g.kp_z * g.kdd_z)
         af = g.acc_ff
         rate_r = rate_p = 0.0
-        if af:
+        if af and (acc_ref_ned_m_s2 != _ZERO3 or jerk_ref_ned_m_s3 != _ZERO3):  # (CLIK's references: none)
             ar = acc_ref_ned_m_s2
             ar_f = af * (c * ar[0] + s * ar[1])
             ar_l = af * (s * ar[0] - c * ar[1])

@@ -43,7 +43,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, Synchronization, Trajectory
+from ruckig import (ControlInterface, InputParameter, OutputParameter, Result, Ruckig, RuckigError,
+                    Synchronization, Trajectory)
 
 from autopilot.control.attitude import wrap_pi
 from autopilot.topics import AttitudeTarget, MotionLimits, TrajectorySetpoint
@@ -95,6 +96,14 @@ class AttitudeMotion(NamedTuple):
     roll_rate_rad_s: float
     pitch_rate_rad_s: float
     yaw_rate_rad_s: float
+
+
+def _update(otg: Ruckig, inp: InputParameter, out: OutputParameter):
+    """One ruckig step; its refusals (a RuckigError for an input it cannot plan) as Result.Error."""
+    try:
+        return otg.update(inp, out)
+    except (RuntimeError, RuckigError):
+        return Result.Error
 
 
 def _clamp_norm2(x: float, y: float, limit: float) -> tuple[float, float]:
@@ -253,10 +262,12 @@ class TranslationShaper:
         inp.max_jerk = jerk
         inp.per_dof_control_interface = ifaces
         inp.per_dof_synchronization = syncs
-        try:
-            result = self._otg.update(inp, out)
-        except RuntimeError:
-            result = Result.Error
+        result = _update(self._otg, inp, out)
+        if result not in (Result.Working, Result.Finished) and Synchronization.Time in syncs:
+            # A time-synchronised plan can fail numerically at a limit (a velocity exactly on it): the
+            # axes are then flown each in its own minimum time.
+            inp.per_dof_synchronization = [Synchronization.No] * 3
+            result = _update(self._otg, inp, out)
         if result not in (Result.Working, Result.Finished):
             self.errors += 1
             self._brake(lim)
@@ -304,7 +315,7 @@ class TranslationShaper:
             if Ruckig(3).calculate(inp, traj) in (Result.Working, Result.Finished):
                 p, _, _ = traj.at_time(traj.duration)
                 return (p[0], p[1], p[2])
-        except RuntimeError:
+        except (RuntimeError, RuckigError):
             pass
         return tuple(self.pos)
 
@@ -360,10 +371,7 @@ class YawShaper:
         inp.min_acceleration = [-acc_max_rad_s2]
         inp.max_jerk = [acc_max_rad_s2 / JERK_TIME_S]
         inp.control_interface = ControlInterface.Position if kind == POS else ControlInterface.Velocity
-        try:
-            result = self._otg.update(inp, out)
-        except RuntimeError:
-            result = Result.Error
+        result = _update(self._otg, inp, out)
         if result not in (Result.Working, Result.Finished):
             self.rate, self.acc = 0.0, 0.0  # fallback: hold the heading
             return YawMotion(self.yaw, 0.0)
@@ -428,10 +436,7 @@ class AttitudeShaper:
         inp.max_jerk = [lim.acc_rad_s2 / JERK_TIME_S] * 2
         inp.per_dof_control_interface = ifaces
         inp.per_dof_synchronization = [Synchronization.No, Synchronization.No]
-        try:
-            result = self._otg.update(inp, out)
-        except RuntimeError:
-            result = Result.Error
+        result = _update(self._otg, inp, out)
         if result in (Result.Working, Result.Finished):
             self.angle = list(limit_tilt(out.new_position[0], out.new_position[1], lim.tilt_rad))
             self.rate = list(out.new_velocity)

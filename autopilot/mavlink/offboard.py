@@ -7,9 +7,13 @@
 SET_POSITION_TARGET_LOCAL_NED (PX4 handle_message_set_position_target_local_ned):
 - MAV_FRAME_LOCAL_NED: each of x, y, z, vx, vy, vz, afx, afy, afz is NaN ("not controlled")
   where its type_mask bit says ignore, the value otherwise;
-- MAV_FRAME_BODY_NED: velocity and acceleration are rotated from the body to NED by the
-  vehicle's attitude (the whole rotation, as PX4; an ignored component counts as 0 unless all are
-  ignored), the position is ignored;
+- MAV_FRAME_BODY_NED: velocity and acceleration are rotated from the vehicle's heading frame
+  (forward, right, down) to NED (an ignored component counts as 0 unless all are ignored); the
+  position is ignored, as PX4. Differs: PX4 rotates by the whole attitude, which turns every tilt
+  into a vertical velocity; on this airframe (no drag to balance it) that makes a body-velocity
+  flight sink or climb by itself (the offboard_velocity_body example, flown so, descends about
+  0.15 m/s while circling until it hits the ground), so only the heading rotates them here, as
+  ArduPilot and MAVLink's heading-aligned reading of the frame do;
 - yaw and yaw rate: NaN where their bits (1024, 2048) say ignore;
 - another frame: refused ("frame N unsupported"); nothing set: refused ("invalid"); acceleration
   with FORCE_SET (512): refused ("force not supported"); a non-finite value that is not ignored,
@@ -31,7 +35,7 @@ import math
 
 from mavlink_dialect import mavlink as M
 
-from autopilot.kinematics import quat_to_euler_zyx, quat_to_rot
+from autopilot.kinematics import quat_to_euler_zyx
 from autopilot.modes.follow_target import TargetFix
 from autopilot.modes.manual import ManualInput
 from autopilot.modes.offboard import OffboardSetpoint
@@ -106,7 +110,9 @@ def _trajectory(msg, vehicle, now_us: int):
         acc = _masked((msg.afx, msg.afy, msg.afz), mask, 6)
     elif msg.coordinate_frame == M.MAV_FRAME_BODY_NED:
         st = vehicle.core.bus.state
-        rot = quat_to_rot(st.q_wxyz) if st is not None else ((1, 0, 0), (0, 1, 0), (0, 0, 1))
+        yaw = st.yaw_rad if st is not None else 0.0
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        rot = ((cy, -sy, 0.0), (sy, cy, 0.0), (0.0, 0.0, 1.0))
 
         def body(values, first_bit):
             if mask & (0b111 << first_bit) == 0b111 << first_bit:

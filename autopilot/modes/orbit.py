@@ -9,8 +9,9 @@ The radius is kept within [1, MC_ORBIT_RAD_MAX] and the velocity below MPC_XY_VE
 sqrt(MPC_ACC_HOR r) (PX4: a small radius matters more than a high velocity).
 
 The vehicle first flies to the nearest point of the circle at MPC_XY_CRUISE (PX4's approach
-line), then orbits: the setpoint is the circle itself (position, velocity and the centripetal
-acceleration), which the shaping layer follows without lag once on it. A new DO_ORBIT while
+line), then orbits: the setpoint is the circle itself (position, velocity, the centripetal and
+tangential acceleration), its speed ramping up at ORBIT_SPEED_ACC, so it is a feasible stream the
+shaping layer follows without lag. A new DO_ORBIT while
 orbiting changes the circle and approaches it again. PX4 reports the mode as POSCTL / ORBIT.
 """
 
@@ -23,6 +24,7 @@ from autopilot.limits import motion_limits
 from autopilot.topics import TrajectorySetpoint
 
 YAW_FRONT_TO_CENTER, YAW_HOLD_INITIAL, YAW_UNCONTROLLED, YAW_FRONT_TANGENT, YAW_RC = 0, 1, 2, 3, 4
+ORBIT_SPEED_ACC = 1.0  # m/s^2, the tangential speed ramp at the start of the circle
 
 
 class OrbitMode(FlightMode):
@@ -38,7 +40,8 @@ class OrbitMode(FlightMode):
         self.initial_yaw = 0.0
         self.phase = "approach"
         self._angle = 0.0
-        self._t0_us = 0
+        self._speed = 0.0
+        self._last_us = 0
         self._approach_to = (0.0, 0.0, 0.0)
         self._pending = None
 
@@ -113,15 +116,23 @@ class OrbitMode(FlightMode):
             if ref is None or not c.shaper_locked() or math.dist(ref.pos_ned_m, self._approach_to) > 0.05:
                 return
             self.phase = "orbit"
-            self._t0_us = now_us
-        t = (now_us - self._t0_us) * 1e-6
-        w = self.velocity / self.radius
-        a = self._angle + w * t
+            self._speed = 0.0
+            self._last_us = now_us
+        dt = (now_us - self._last_us) * 1e-6
+        self._last_us = now_us
+        target = abs(self.velocity)
+        a_t = ORBIT_SPEED_ACC if self._speed < target else 0.0
+        self._speed = min(target, self._speed + ORBIT_SPEED_ACC * dt)
+        sign = 1.0 if self.velocity > 0 else -1.0
         r, (cn, ce) = self.radius, self.center
+        w = sign * self._speed / r
+        self._angle += w * dt
+        a = self._angle
         ca, sa = math.cos(a), math.sin(a)
         pos = (cn + r * ca, ce + r * sa, self.alt_d)
         vel = (-r * w * sa, r * w * ca, 0.0)
-        acc = (-r * w * w * ca, -r * w * w * sa, 0.0)
+        at = sign * a_t  # tangential, along the direction of motion
+        acc = (-r * w * w * ca - at * sa, -r * w * w * sa + at * ca, 0.0)
         yaw = self._yaw_on_circle(a)
         yaw_rate = w if self.yaw_behaviour in (YAW_FRONT_TO_CENTER, YAW_FRONT_TANGENT) else math.nan
         c.core.set_trajectory_setpoint(TrajectorySetpoint(now_us, pos, vel, acc, yaw, yaw_rate,

@@ -51,6 +51,45 @@ def int32_wire(value: int) -> float:
     return struct.unpack("<f", struct.pack("<i", int(value)))[0]
 
 
+class FlightWatch:
+    """What a flight log is judged by, from every physics step: the largest tilt of the real vehicle
+    (the truth's body z axis against the vertical), the longest run of steps with the mixer
+    saturated (a rotor at 0 or 1; armed and not idling), and that run's length in seconds."""
+
+    def __init__(self, step_us: int):
+        self.step_s = step_us * 1e-6
+        self.reset()
+
+    def reset(self) -> None:
+        self.min_cos_tilt = 1.0
+        self._run = 0
+        self.longest_run = 0
+
+    def sample(self, truth, out, armed: bool) -> None:
+        if not armed:
+            self._run = 0
+            return
+        q = truth.q_wxyz
+        c = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
+        if c < self.min_cos_tilt:
+            self.min_cos_tilt = c
+        if out.saturated:
+            self._run += 1
+            if self._run > self.longest_run:
+                self.longest_run = self._run
+        else:
+            self._run = 0
+
+    @property
+    def max_tilt_deg(self) -> float:
+        import math
+        return math.degrees(math.acos(max(-1.0, min(1.0, self.min_cos_tilt))))
+
+    @property
+    def longest_saturation_s(self) -> float:
+        return self.longest_run * self.step_s
+
+
 @dataclass
 class Rx:
     t_us: int
@@ -82,6 +121,7 @@ class Sim:
         self.last_sample = None
         self.step_us = self.plant.step_us
         self.next_poll_us = 0
+        self.watch = FlightWatch(self.step_us)
 
     # -- the clock ---------------------------------------------------------------------------
     @property
@@ -114,6 +154,7 @@ class Sim:
             plant.apply(*fail.outputs(t, out.rotor_cmd, out.joint_tau_nm))
             plant.advance()
             self.last_sample = s
+            self.watch.sample(s.truth, out, out.armed)
             if t >= self.next_poll_us:  # as the autopilot process: every 10 ms, or faster for fast streams
                 self.poll(t)
                 period = self.ground.poll_interval_us()
