@@ -185,7 +185,7 @@ class Commander:
             if st is None:
                 return (0.0, 0.0, 0.0)
             shaper = TranslationShaper(shaper.dt_s)  # from the vehicle's own motion
-            shaper.reset(st.pos_ned_m, st.vel_ned_m_s)
+            shaper.reset(st.pos_ned_m, st.vel_ned_m_s, st.acc_ned_m_s2)
         return shaper.stopping_point(limits)
 
     def shaper_locked(self) -> bool:

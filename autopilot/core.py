@@ -53,6 +53,7 @@ from autopilot.topics import (
 
 STATE_SOURCES = ("estimated", "truth")
 JERK_LP_S = 0.1  # time constant of the body reference's jerk trend (tilt-rate feed-forward)
+YAW_ROOM_SHARE = 0.95  # of the yaw torque the rotors have left, what a saturating yaw demand is cut to
 
 
 class ReferenceShell:
@@ -130,8 +131,10 @@ class ReferenceShell:
                 self.translation.reset(ref.pos_ned_m, ref.vel_ned_m_s, ref.acc_ned_m_s2)
                 self.heading.reset(ref.yaw_rad, ref.yaw_rate_rad_s)
             else:
-                self.translation.reset(st.pos_ned_m, st.vel_ned_m_s)
-                self.heading.reset(st.yaw_rad)
+                # from the vehicle's own motion (after attitude control it may be accelerating or
+                # turning hard: starting the reference at rest would step the attitude setpoint)
+                self.translation.reset(st.pos_ned_m, st.vel_ned_m_s, st.acc_ned_m_s2)
+                self.heading.reset(st.yaw_rad, st.omega_frd_rad_s[2])
             self._jerk = [0.0, 0.0, 0.0]
             self._body_active = True
         lim = sp.limits or self.default_limits
@@ -225,7 +228,8 @@ class PositionShell:
             vel_ff=params["POS_VEL_FF"], acc_ff=params["POS_ACC_FF"], i_window_m=params["POS_I_WIN_M"],
             i_vref_m_s=params["POS_I_VREF"], i_limit=params["POS_I_LIM"],
             tilt_max_rad=math.radians(params["MPC_TILTMAX_AIR"]), mass_kg=params["VEH_MASS_KG"],
-            gravity_m_s2=G_M_S2, thrust_max_n=params["MPC_THR_MAX"] * 4.0 * params["CA_ROT_TMAX_N"])
+            gravity_m_s2=G_M_S2, thrust_max_n=params["MPC_THR_MAX"] * 4.0 * params["CA_ROT_TMAX_N"],
+            thrust_min_n=params["MPC_THR_MIN"] * 4.0 * params["CA_ROT_TMAX_N"])
 
     def run(self, now_us: int, dt_s: float) -> None:
         bus = self.bus
@@ -279,16 +283,28 @@ class AttitudeShell:
         if st is None or sp is None:
             return
         w = st.omega_frd_rad_s
-        # The rates are damped relative to the setpoint's rate feed-forward (0 from the position
-        # loop's roll and pitch, as the paper; the shaped yaw rate in body mode; the shaped
-        # attitude rates for attitude and body-rate setpoints).
-        tx, ty = roll_pitch_pd(sp.roll_rad - st.roll_rad, sp.pitch_rad - st.pitch_rad, w[0] - sp.roll_rate_rad_s,
-                               w[1] - sp.pitch_rate_rad_s, self.kp, self.kd)
-        tz = self.yaw.update(sp.yaw_rad, st.yaw_rad, w[2] - sp.yaw_rate_rad_s, dt_s)
+        # The body rates are damped relative to the setpoint's rate feed-forward (none in the
+        # paper's task; the shaped references' Euler rates otherwise), turned into the body rates
+        # it means: a yawing, tilted vehicle has roll and pitch body rates without any roll or
+        # pitch motion, which the paper's law (body rates read as Euler rates) would damp.
+        dr, dp, dy = sp.roll_rate_rad_s, sp.pitch_rate_rad_s, sp.yaw_rate_rad_s
+        if dr or dp or dy:
+            sr, cr = math.sin(sp.roll_rad), math.cos(sp.roll_rad)
+            spch, cp = math.sin(sp.pitch_rad), math.cos(sp.pitch_rad)
+            dr, dp, dy = dr - dy * spch, dp * cr + dy * sr * cp, -dp * sr + dy * cr * cp
+        tx, ty = roll_pitch_pd(sp.roll_rad - st.roll_rad, sp.pitch_rad - st.pitch_rad, w[0] - dr, w[1] - dp,
+                               self.kp, self.kd)
+        tz = self.yaw.update(sp.yaw_rad, st.yaw_rad, w[2] - dy, dt_s)
         if self.arm_ff and bus.joints is not None:
             mx, my, mz = arm_gravity_moment_b(gravity_frd(st.q_wxyz, G_M_S2), bus.joints.q_rad, self.geom)
             tx, ty, tz = tx - mx, ty - my, tz - mz
         alloc = self.mixer.allocate(sp.thrust_n, tx, ty, tz)
+        if alloc.yaw_scale < 1.0 and alloc.roll_pitch_scale == 1.0 and not alloc.thrust_saturated:
+            # Yaw has the least authority and the lowest priority: ask no more of it than the rotors
+            # have left after thrust, roll and pitch (a yaw demand beyond that would only pin rotors
+            # at their limits; the yaw then lags, its integrator clamped as before).
+            tz *= YAW_ROOM_SHARE * alloc.yaw_scale
+            alloc = self.mixer.allocate(sp.thrust_n, tx, ty, tz)
         bus.torque_frd_nm = (tx, ty, tz)
         bus.rotor_cmd = alloc.rotor_cmd
         bus.saturated = alloc.saturated

@@ -56,11 +56,13 @@ def motion_limits(p: ParamStore, profile: str = "auto", speed_xy_m_s: float = 0.
 
 
 def attitude_limits(p: ParamStore) -> AttitudeLimits:
-    """Attitude and body-rate setpoints (offboard, stabilized): MPC_TILTMAX_AIR, the roll/pitch
+    """Attitude and body-rate setpoints (offboard, stabilized): the tilt MPC_MAN_TILT_MAX (PX4's
+    limit for the stabilized mode's sticks; PX4 does not limit offboard attitude at all, here it
+    stays below MPC_TILTMAX_AIR with room for the attitude loop's overshoot), the roll/pitch
     reference rate (the lower of MC_ROLLRATE_MAX and MC_PITCHRATE_MAX) and acceleration
     MC_RP_ACC_MAX, MPC_THR_MIN..MPC_THR_MAX, MC_YAWRATE_MAX with MC_YAW_ACC_MAX."""
     return AttitudeLimits(
-        tilt_rad=math.radians(p["MPC_TILTMAX_AIR"]),
+        tilt_rad=math.radians(min(p["MPC_MAN_TILT_MAX"], p["MPC_TILTMAX_AIR"])),
         rate_rad_s=math.radians(min(p["MC_ROLLRATE_MAX"], p["MC_PITCHRATE_MAX"])),
         acc_rad_s2=math.radians(p["MC_RP_ACC_MAX"]), thrust_min=p["MPC_THR_MIN"], thrust_max=p["MPC_THR_MAX"],
         yaw_rate_rad_s=math.radians(p["MC_YAWRATE_MAX"]), yaw_acc_rad_s2=math.radians(p["MC_YAW_ACC_MAX"]))

@@ -63,6 +63,7 @@ class PositionGains:
     mass_kg: float = 2.11
     gravity_m_s2: float = 9.80665
     thrust_max_n: float = 41.4
+    thrust_min_n: float = 0.0  # MPC_THR_MIN's (0 in the paper's law)
 
 
 class AttitudeDemand(NamedTuple):
@@ -152,5 +153,5 @@ class PositionPid:
         roll_sp, pitch_sp = limit_tilt(roll_paper, -pitch_paper, tilt)
         cos_tilt = max(math.cos(roll_rad) * math.cos(pitch_rad), 0.5)
         thrust = g.mass_kg * (g.gravity_m_s2 + u_z) / cos_tilt
-        thrust = 0.0 if not (thrust > 0.0) else min(thrust, g.thrust_max_n)
+        thrust = g.thrust_min_n if not (thrust > g.thrust_min_n) else min(thrust, g.thrust_max_n)
         return AttitudeDemand(roll_sp, pitch_sp, thrust, rate_r, rate_p)

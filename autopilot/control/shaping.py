@@ -32,7 +32,7 @@ YawShaper: the same for the heading (the short way round, within a yaw rate and 
 
 AttitudeShaper (attitude and body-rate setpoints): roll and pitch are limited to the tilt limit
 (on the tilt angle, the direction kept) and flown to within a rate and an angular acceleration;
-body rates are flown as rates of the roll and pitch reference and stopped at the tilt limit;
+body rates are flown as rates of the roll and pitch reference, braking to a stop at the tilt limit;
 collective thrust is clamped to [thrust_min, thrust_max] (rotors at 0 or 1 leave no torque).
 
 Everything here is pure: no clock, no parameters; the shells pass the time and the limits.
@@ -51,13 +51,16 @@ from autopilot.topics import AttitudeTarget, MotionLimits, TrajectorySetpoint
 
 LOCK_POS_M = 0.01
 LOCK_VEL_M_S = 0.1
-LOCK_ACC_M_S2 = 0.2
+ARRIVED_POS_M = 0.001  # the plan has reached the setpoint (then the reference snaps onto it and locks)
+ARRIVED_VEL_M_S = 0.01
+ARRIVED_ACC_M_S2 = 0.05
 LOCK_YAW_RAD = 0.01
 LOCK_YAW_RATE_RAD_S = 0.05
 EXTRAPOLATE_MAX_S = 0.5
 AXIS_SHARE_MIN = 0.3
 TARGET_SHARE = 0.98  # a target velocity or acceleration is kept this far inside its limit
 JERK_TIME_S = 0.1  # yaw and attitude: the acceleration ramps up within this time
+RATE_LOOKAHEAD_S = 0.5
 
 POS, VEL, ACC = 0, 1, 2
 
@@ -204,15 +207,20 @@ class TranslationShaper:
 
     # -- unlocked: fly to the setpoint -------------------------------------------------------
     def _axis_limits(self, kinds, tp, tv, ta, lim: MotionLimits):
-        """Per-axis (v_min, v_max, a_min, a_max, jerk), absolute, NED."""
-        if kinds[0] == POS and kinds[1] == POS:
-            dx, dy = tp[0] - self.pos[0], tp[1] - self.pos[1]
-            if math.hypot(dx, dy) < 1e-3:
-                dx, dy = tv[0] - self.vel[0], tv[1] - self.vel[1]
-        elif kinds[0] == VEL and kinds[1] == VEL:
-            dx, dy = tv[0] - self.vel[0], tv[1] - self.vel[1]
-        else:
-            dx = dy = 1.0
+        """Per-axis (v_min, v_max, a_min, a_max, jerk), absolute, NED. The horizontal limits are
+        shared along the direction the reference has to go: towards the position, to the velocity,
+        along the acceleration, per axis by its kind."""
+        d = [0.0, 0.0]
+        for i in range(2):
+            if kinds[i] == POS:
+                d[i] = tp[i] - self.pos[i]
+            elif kinds[i] == VEL:
+                d[i] = tv[i] - self.vel[i]
+            else:
+                d[i] = ta[i]
+        if math.hypot(d[0], d[1]) < 1e-3 and kinds[0] == kinds[1] == POS:
+            d = [tv[0] - self.vel[0], tv[1] - self.vel[1]]
+        dx, dy = d
         n = math.hypot(dx, dy)
         shares = (abs(dx) / n, abs(dy) / n) if n > 1e-9 else (math.sqrt(0.5), math.sqrt(0.5))
         out = []
@@ -274,8 +282,8 @@ class TranslationShaper:
             return False
         np_, nv, na = out.new_position, out.new_velocity, out.new_acceleration
         arrived = ACC not in kinds and all(
-            abs(nv[i]) <= 0.5 * LOCK_VEL_M_S and abs(na[i]) <= LOCK_ACC_M_S2
-            and (kinds[i] != POS or abs(np_[i]) <= 0.5 * LOCK_POS_M) for i in range(3))
+            abs(nv[i]) <= ARRIVED_VEL_M_S and abs(na[i]) <= ARRIVED_ACC_M_S2
+            and (kinds[i] != POS or abs(np_[i]) <= ARRIVED_POS_M) for i in range(3))
         for i in range(3):
             if kinds[i] == ACC:
                 self.pos[i], self.vel[i], self.acc[i] = np_[i], nv[i], na[i]
@@ -405,32 +413,28 @@ class AttitudeShaper:
     def update(self, now_us: int, sp: AttitudeTarget, lim: AttitudeLimits) -> AttitudeMotion:
         angles = (sp.roll_rad, sp.pitch_rad)
         rates = (sp.roll_rate_rad_s, sp.pitch_rate_rad_s)
-        targets = [0.0, 0.0]
-        ifaces = []
+        vel_lim = [lim.rate_rad_s, lim.rate_rad_s]
         if _finite(angles[0]) and _finite(angles[1]):
             targets = list(limit_tilt(angles[0], angles[1], lim.tilt_rad))
-            ifaces = [ControlInterface.Position] * 2
-            tgt_rate = [0.0, 0.0]
         else:
-            tgt_rate = [min(max(r, -lim.rate_rad_s), lim.rate_rad_s) if _finite(r) else 0.0 for r in rates]
-            ifaces = [ControlInterface.Velocity] * 2
-            # Stop at the tilt limit: fly to the limit once the braking distance reaches it.
-            for i in range(2):
-                to_limit = lim.tilt_rad * math.copysign(1.0, tgt_rate[i]) - self.angle[i]
-                brake = self.rate[i] ** 2 / (2.0 * lim.acc_rad_s2) + abs(self.rate[i]) * self.dt_s
-                if tgt_rate[i] != 0.0 and (to_limit * tgt_rate[i] <= 0.0 or abs(to_limit) <= brake):
-                    ifaces[i] = ControlInterface.Position
-                    targets[i] = lim.tilt_rad * math.copysign(1.0, tgt_rate[i])
-                    tgt_rate[i] = 0.0
+            # Body rates: fly towards where the rates lead (RATE_LOOKAHEAD_S ahead), no faster than
+            # asked, that point held within the tilt limit: the rates are flown, and brake to a stop
+            # at the limit instead of running into it.
+            r = [min(max(x, -lim.rate_rad_s), lim.rate_rad_s) if _finite(x) else 0.0 for x in rates]
+            vel_lim = [max(abs(x), 1e-3) for x in r]
+            targets = list(limit_tilt(self.angle[0] + r[0] * RATE_LOOKAHEAD_S,
+                                      self.angle[1] + r[1] * RATE_LOOKAHEAD_S, lim.tilt_rad))
+        ifaces = [ControlInterface.Position] * 2
+        tgt_rate = [0.0, 0.0]
         inp, out = self._inp, self._out
         inp.current_position = list(self.angle)
         inp.current_velocity = list(self.rate)
         inp.current_acceleration = list(self.acc)
         inp.target_position = targets
-        inp.target_velocity = [r if f == ControlInterface.Velocity else 0.0 for r, f in zip(tgt_rate, ifaces)]
+        inp.target_velocity = tgt_rate
         inp.target_acceleration = [0.0, 0.0]
-        inp.max_velocity = [lim.rate_rad_s] * 2
-        inp.min_velocity = [-lim.rate_rad_s] * 2
+        inp.max_velocity = vel_lim
+        inp.min_velocity = [-v for v in vel_lim]
         inp.max_acceleration = [lim.acc_rad_s2] * 2
         inp.min_acceleration = [-lim.acc_rad_s2] * 2
         inp.max_jerk = [lim.acc_rad_s2 / JERK_TIME_S] * 2
@@ -438,9 +442,12 @@ class AttitudeShaper:
         inp.per_dof_synchronization = [Synchronization.No, Synchronization.No]
         result = _update(self._otg, inp, out)
         if result in (Result.Working, Result.Finished):
-            self.angle = list(limit_tilt(out.new_position[0], out.new_position[1], lim.tilt_rad))
-            self.rate = list(out.new_velocity)
-            self.acc = list(out.new_acceleration)
+            angle = list(limit_tilt(out.new_position[0], out.new_position[1], lim.tilt_rad))
+            rate, acc = list(out.new_velocity), list(out.new_acceleration)
+            for i in range(2):  # held at the tilt limit: nothing more outwards
+                if abs(angle[i] - out.new_position[i]) > 1e-9 and rate[i] * angle[i] > 0.0:
+                    rate[i] = acc[i] = 0.0
+            self.angle, self.rate, self.acc = angle, rate, acc
         else:
             self.rate, self.acc = [0.0, 0.0], [0.0, 0.0]
         y = self.yaw.update(now_us, sp.yaw_rad, sp.yaw_rate_rad_s, sp.time_us, lim.yaw_rate_rad_s,

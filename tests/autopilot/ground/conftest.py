@@ -53,8 +53,9 @@ def int32_wire(value: int) -> float:
 
 class FlightWatch:
     """What a flight log is judged by, from every physics step: the largest tilt of the real vehicle
-    (the truth's body z axis against the vertical), the longest run of steps with the mixer
-    saturated (a rotor at 0 or 1; armed and not idling), and that run's length in seconds."""
+    (the truth's body z axis against the vertical) and of the attitude setpoint (what PX4's
+    MPC_TILTMAX_AIR truncates), the longest run of steps with the mixer saturated (a rotor at 0 or
+    1; armed and not idling), and that run's length in seconds."""
 
     def __init__(self, step_us: int):
         self.step_s = step_us * 1e-6
@@ -62,13 +63,19 @@ class FlightWatch:
 
     def reset(self) -> None:
         self.min_cos_tilt = 1.0
+        self.min_cos_sp_tilt = 1.0
         self._run = 0
         self.longest_run = 0
 
-    def sample(self, truth, out, armed: bool) -> None:
+    def sample(self, truth, out, armed: bool, sp=None, idle: bool = False) -> None:
         if not armed:
             self._run = 0
             return
+        if sp is not None and not idle:
+            import math
+            c = math.cos(sp.roll_rad) * math.cos(sp.pitch_rad)
+            if c < self.min_cos_sp_tilt:
+                self.min_cos_sp_tilt = c
         q = truth.q_wxyz
         c = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
         if c < self.min_cos_tilt:
@@ -84,6 +91,11 @@ class FlightWatch:
     def max_tilt_deg(self) -> float:
         import math
         return math.degrees(math.acos(max(-1.0, min(1.0, self.min_cos_tilt))))
+
+    @property
+    def max_setpoint_tilt_deg(self) -> float:
+        import math
+        return math.degrees(math.acos(max(-1.0, min(1.0, self.min_cos_sp_tilt))))
 
     @property
     def longest_saturation_s(self) -> float:
@@ -103,9 +115,13 @@ class Rx:
 
 class Sim:
     def __init__(self, keyframe: str = "ground", in_air: bool = False, overrides: dict | None = None,
-                 log_dir=None, sensors=None):
+                 log_dir=None, sensors=None, raise_m: float = 0.0):
         self.plant = Plant("realistic", seed=0, **({"sensors": sensors} if sensors is not None else {}))
         self.plant.reset(keyframe)
+        if raise_m:  # start that much higher (the keyframe's pose and velocity, far from the ground)
+            import mujoco
+            self.plant.data.qpos[2] += raise_m
+            mujoco.mj_forward(self.plant.model, self.plant.data)
         self.params = ParamStore("tuned", overrides)
         self.vehicle = Vehicle(self.params, "estimated", system_id=1, log_dir=log_dir)
         self.core = self.vehicle.core
@@ -154,7 +170,7 @@ class Sim:
             plant.apply(*fail.outputs(t, out.rotor_cmd, out.joint_tau_nm))
             plant.advance()
             self.last_sample = s
-            self.watch.sample(s.truth, out, out.armed)
+            self.watch.sample(s.truth, out, out.armed, core.bus.attitude_sp, core.idle)
             if t >= self.next_poll_us:  # as the autopilot process: every 10 ms, or faster for fast streams
                 self.poll(t)
                 period = self.ground.poll_interval_us()

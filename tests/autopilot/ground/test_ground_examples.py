@@ -381,19 +381,17 @@ def test_geofence_is_checked_against_the_position_in_offboard_attitude(make_sim)
     ob.start()
     ob.set(attitude(0.0, 0.0, 0.0, 0.7))
     mark = sim.mark()
-    climb = []
-
-    def watch(s):
-        if s.nav == "OFFBOARD":
-            climb.append(-s.state.vel_ned_m_s[2])
-    ob.sleep(8.0, hook=watch)
-    # Then the breach is seen and acted on (hold): the vehicle brakes (MPC_ACC_DOWN_MAX) from the speed it
-    # had at the ceiling and holds there, instead of climbing on to 68 m
+    heights = []
+    ob.sleep(8.0, hook=lambda s: heights.append(s.height()))
+    sim.fly(12.0, hook=lambda s: heights.append(s.height()))
+    # Then the breach is seen and acted on (hold): the vehicle brakes (MPC_ACC_DOWN_MAX, MPC_JERK_AUTO)
+    # from the speed it had at the ceiling to the hold point, without overshooting it, and holds there,
+    # instead of climbing on (8 s at 70 % thrust would take it past 80 m)
     assert any("Geofence violation" in t and "GF_MAX_VER_DIST" in t for t in sim.texts(mark))
     assert sim.nav == "LOITER"
-    v = climb[-1]
-    assert sim.height() < 15.0 + v * v / (2 * sim.params["MPC_ACC_DOWN_MAX"]) + v * 1.0 + 1.0
-    assert abs(sim.state.vel_ned_m_s[2]) < 0.2
+    hold_h = sim.home[2] - sim.core.bus.trajectory_setpoint.pos_ned_m[2]
+    assert max(heights) < hold_h + 0.5 and sim.height() == pytest.approx(hold_h, abs=0.5)
+    assert hold_h < 70.0
     flew_clean(sim)
 
 
@@ -424,9 +422,9 @@ def test_do_orbit_example(ready):
     sim.fly(60.0, hook=on_circle)
     orbit_mode = sim.heartbeat().custom_mode
     assert sim.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == OK
-    assert sim.fly(120.0, until=lambda: not sim.armed)
+    assert sim.fly(120.0, until=lambda: sim.commander.landed_state == M.MAV_LANDED_STATE_LANDING)
     # Then it is ACCEPTED and reported as POSCTL/ORBIT; once on the circle it stays on the 10 m radius at
-    # 2 m/s, 10 m up, clockwise, facing the centre; and the RTL brings it home
+    # 2 m/s, 10 m up, clockwise, facing the centre; and the RTL brings it home, where it starts landing
     assert ack.result == OK and orbit_mode == (3 << 16) | (1 << 24)
     assert len(samples) > 2000
     steady = samples[-2000:]  # the last 40 s: on the circle, past the speed ramp
@@ -572,9 +570,15 @@ def test_offboard_attitude_example(ready):
         ob.sleep(2.0)
         rolls[name] = math.degrees(sim.state.roll_rad)
     assert sim.set_mode(4, 3).result == OK
-    sim.fly(3.0)
-    land_and_wait(sim, 120.0)
-    # Then it climbed and flew each attitude: +30 deg, -30 deg, level; then held and landed
+    sim.fly(10.0)
+    held = sim.state.vel_ned_m_s
+    assert sim.command(M.MAV_CMD_NAV_LAND).result == OK
+    sim.fly(5.0)
+    # Then it climbed and flew each attitude: +30 deg, -30 deg, level; then braked to a hold and, told to
+    # land (from about 90 m: the rest of the descent is the takeoff_and_land test's), descends at
+    # MPC_Z_V_AUTO_DN
+    assert math.hypot(*held) < 0.3
+    assert sim.state.vel_ned_m_s[2] == pytest.approx(sim.params["MPC_Z_V_AUTO_DN"], abs=0.1)
     assert rolls["right"] == pytest.approx(30.0, abs=2.0)
     assert rolls["left"] == pytest.approx(-30.0, abs=2.0)
     assert abs(rolls["level"]) < 2.0
