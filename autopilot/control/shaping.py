@@ -212,14 +212,13 @@ class TranslationShaper:
         along the acceleration, per axis by its kind."""
         d = [0.0, 0.0]
         for i in range(2):
-            if kinds[i] == POS:
-                d[i] = tp[i] - self.pos[i]
+            dv, da = tv[i] - self.vel[i], ta[i] - self.acc[i]
+            if kinds[i] == POS:  # the relative motion still to make, not only the gap left
+                d[i] = tp[i] - self.pos[i] + 0.5 * dv + 0.1 * da
             elif kinds[i] == VEL:
-                d[i] = tv[i] - self.vel[i]
+                d[i] = dv + 0.2 * da
             else:
                 d[i] = ta[i]
-        if math.hypot(d[0], d[1]) < 1e-3 and kinds[0] == kinds[1] == POS:
-            d = [tv[0] - self.vel[0], tv[1] - self.vel[1]]
         dx, dy = d
         n = math.hypot(dx, dy)
         shares = (abs(dx) / n, abs(dy) / n) if n > 1e-9 else (math.sqrt(0.5), math.sqrt(0.5))

@@ -6,7 +6,9 @@ direction), param3 yaw behaviour (ORBIT_YAW_BEHAVIOUR: 0 front to the centre, 1 
 2 uncontrolled, 3 front along the tangent, 4 RC-controlled, flown as 1 without sticks), x/y the
 centre (latitude / longitude; NaN or 0 = here), z the altitude (AMSL; NaN keeps the current).
 The radius is kept within [1, MC_ORBIT_RAD_MAX] and the velocity below MPC_XY_VEL_MAX and below
-sqrt(MPC_ACC_HOR r) (PX4: a small radius matters more than a high velocity).
+sqrt(ORBIT_ACC_SHARE MPC_ACC_HOR r) (PX4: a small radius matters more than a high velocity; PX4
+lets the centripetal acceleration use all of MPC_ACC_HOR, here some is kept for the speed ramp
+and the tracking, which the shaping layer's limits would otherwise cut).
 
 The vehicle first flies to the nearest point of the circle at MPC_XY_CRUISE (PX4's approach
 line), then orbits: the setpoint is the circle itself (position, velocity, the centripetal and
@@ -25,6 +27,7 @@ from autopilot.topics import TrajectorySetpoint
 
 YAW_FRONT_TO_CENTER, YAW_HOLD_INITIAL, YAW_UNCONTROLLED, YAW_FRONT_TANGENT, YAW_RC = 0, 1, 2, 3, 4
 ORBIT_SPEED_ACC = 1.0  # m/s^2, the tangential speed ramp at the start of the circle
+ORBIT_ACC_SHARE = 0.7  # of MPC_ACC_HOR, what the centripetal acceleration may use
 
 
 class OrbitMode(FlightMode):
@@ -56,7 +59,7 @@ class OrbitMode(FlightMode):
         if math.isfinite(velocity) and velocity < 0:
             clockwise = not clockwise
         r = min(max(r, 1.0), c.params["MC_ORBIT_RAD_MAX"])
-        v = min(v, 0.99 * c.params["MPC_XY_VEL_MAX"], 0.99 * math.sqrt(c.params["MPC_ACC_HOR"] * r))
+        v = min(v, 0.99 * c.params["MPC_XY_VEL_MAX"], math.sqrt(ORBIT_ACC_SHARE * c.params["MPC_ACC_HOR"] * r))
         yb = int(yaw_behaviour) if math.isfinite(yaw_behaviour) else (self.yaw_behaviour if active else 0)
         if not 0 <= yb <= 4:
             return f"orbit: yaw behaviour {yb} unknown (0..4)"

@@ -1,0 +1,151 @@
+"""PX4's rules the examples do not reach: takeoff below the minimum altitude, landed_state across mode
+changes, the geofence actions and prediction, the orbit's direction and limits, the RC-loss exceptions."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from mavlink_dialect import mavlink as M
+
+NAN = math.nan
+OK = M.MAV_RESULT_ACCEPTED
+ARM = M.MAV_CMD_COMPONENT_ARM_DISARM
+
+
+def vel_sp(vn, ve, vd):
+    return M.MAVLink_set_position_target_local_ned_message(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3527, 0, 0, 0, vn, ve, vd,
+                                                           0, 0, 0, 0.0, 0.0)
+
+
+def stream(sim, msg, seconds, hz=20.0):
+    for _ in range(int(seconds * hz)):
+        sim.send(msg)
+        sim.fly(1.0 / hz)
+
+
+def test_takeoff_below_home_is_raised_to_the_minimum_takeoff_altitude_with_a_message(ground_sim):
+    # Given an armed vehicle on the ground
+    sim = ground_sim
+    assert sim.command(ARM, 1).result == OK
+    sim.fly(0.5)
+    mark = sim.mark()
+    # When NAV_TAKEOFF asks for 5 m below home (AMSL, as pymavlink / MAVProxy send it)
+    home_amsl = sim.commander.origin.alt_m - sim.home[2]
+    ack = sim.command(M.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, home_amsl - 5.0)
+    assert sim.fly(10.0, until=lambda: sim.nav == "LOITER")
+    sim.fly(1.0)
+    # Then, as PX4's navigator, it is raised to MIS_TAKEOFF_ALT with a critical STATUSTEXT, and the vehicle
+    # takes off there instead of staying armed on the ground in TAKEOFF
+    assert ack.result == OK
+    texts = [(m.severity, m.text) for m in sim.replies("STATUSTEXT", mark)]
+    assert (M.MAV_SEVERITY_CRITICAL, "Using minimum takeoff altitude: 2.00 m") in texts
+    assert sim.height() == pytest.approx(sim.params["MIS_TAKEOFF_ALT"], abs=0.1)
+    assert sim.commander.landed_state == M.MAV_LANDED_STATE_IN_AIR
+
+
+def test_landed_state_leaves_takeoff_when_the_mode_changes_during_the_climb(ground_sim):
+    # Given a vehicle climbing in TAKEOFF (landed_state TAKEOFF)
+    sim = ground_sim
+    assert sim.command(ARM, 1).result == OK
+    sim.fly(0.5)
+    assert sim.command(M.MAV_CMD_NAV_TAKEOFF).result == OK
+    sim.fly(0.6)
+    assert sim.commander.landed_state == M.MAV_LANDED_STATE_TAKEOFF
+    # When hold is selected halfway up
+    assert sim.set_mode(4, 3).result == OK
+    sim.fly(1.0)
+    # Then landed_state is IN_AIR (PX4 derives it from the active mode), and the vehicle holds in the air
+    assert sim.commander.landed_state == M.MAV_LANDED_STATE_IN_AIR
+    assert sim.last("EXTENDED_SYS_STATE").landed_state == M.MAV_LANDED_STATE_IN_AIR
+    assert 0.3 < sim.height() < sim.params["MIS_TAKEOFF_ALT"]
+
+
+@pytest.mark.parametrize("action, nav, text", [(1, "OFFBOARD", None), (3, "RTL", "returning"),
+                                               (5, "LAND", "landing")])
+def test_geofence_breach_takes_gf_action(make_sim, action, nav, text):
+    # Given GF_MAX_HOR_DIST 20 m with GF_ACTION = warning / return / land, flying north in offboard at 3 m/s
+    sim = make_sim("ground", overrides={"GF_MAX_HOR_DIST": 20.0, "GF_ACTION": action})
+    sim.fly(0.5)
+    sim.takeoff()
+    sim.send(vel_sp(3.0, 0.0, 0.0))
+    assert sim.set_mode(6, 0).result == OK
+    mark = sim.mark()
+    # When it crosses the fence
+    stream(sim, vel_sp(3.0, 0.0, 0.0), 10.0)
+    # Then the violation is announced once and the action taken (a warning leaves it in OFFBOARD)
+    texts = sim.texts(mark)
+    assert sum("Geofence violation" in t for t in texts) == 1
+    assert sim.nav == nav
+    if text:
+        assert any(text in t for t in texts)
+
+
+def test_gf_predict_acts_before_the_fence_is_crossed(make_sim):
+    # Given GF_MAX_HOR_DIST 20 m, GF_ACTION hold, and GF_PREDICT on, flying north in offboard at 5 m/s
+    sim = make_sim("ground", overrides={"GF_MAX_HOR_DIST": 20.0, "GF_PREDICT": 1, "MPC_XY_VEL_MAX": 12.0})
+    sim.fly(0.5)
+    sim.takeoff()
+    sim.send(vel_sp(5.0, 0.0, 0.0))
+    assert sim.set_mode(6, 0).result == OK
+    track = []
+    for _ in range(200):
+        sim.send(vel_sp(5.0, 0.0, 0.0))
+        sim.fly(0.05, hook=lambda s: track.append(s.pos[0] - s.home[0]))
+        if sim.nav == "LOITER":
+            break
+    stopped_at = track[-1]
+    sim.fly(8.0, hook=lambda s: track.append(s.pos[0] - s.home[0]))
+    # Then the hold starts while the vehicle is still inside (its braking distance from the fence), and
+    # it comes to rest close to the fence rather than far beyond it
+    assert sim.nav == "LOITER"
+    assert stopped_at < 20.0
+    assert max(track) < 20.0 + 2.0
+
+
+def test_orbit_direction_radius_and_velocity_limits(flying_sim):
+    # Given a hovering vehicle
+    sim = flying_sim
+    # When DO_ORBIT asks for radius -3 m (counter-clockwise) at 10 m/s around a point 3 m north, here's height
+    n0, e0, d0 = sim.pos
+    lat, lon, alt = sim.commander.origin.to_global(n0 + 3.0, e0, d0)
+    ack = sim.command_int(M.MAV_CMD_DO_ORBIT, M.MAV_FRAME_GLOBAL_INT, -3.0, 10.0, 1, NAN,
+                          int(round(lat * 1e7)), int(round(lon * 1e7)), alt)
+    orbit = sim.commander.modes["ORBIT"]
+    samples = []
+
+    def watch(s):
+        if orbit.phase == "orbit":
+            d = (s.pos[0] - (n0 + 3.0), s.pos[1] - e0)
+            v = s.state.vel_ned_m_s
+            samples.append((math.hypot(*d), math.hypot(v[0], v[1]), d[0] * v[1] - d[1] * v[0]))
+    sim.fly(25.0, hook=watch)
+    # Then it is accepted; the speed is cut to sqrt(0.7 MPC_ACC_HOR r) (a small radius matters more than a
+    # high velocity, as PX4), the circle is flown counter-clockwise at the 3 m radius, holding the initial
+    # heading (yaw behaviour 1)
+    v_max = math.sqrt(0.7 * sim.params["MPC_ACC_HOR"] * 3.0)
+    assert ack.result == OK and sim.nav == "ORBIT"
+    steady = samples[-400:]
+    assert all(abs(r - 3.0) < 0.2 for r, _, _ in steady)
+    assert all(v <= v_max + 0.1 for _, v, _ in steady) and steady[-1][1] > 0.9 * v_max
+    assert all(cw < 0 for _, _, cw in steady)
+    assert abs(sim.state.yaw_rad) < math.radians(5)
+
+
+def test_rc_loss_is_exempt_in_hold_with_com_rcl_except(make_sim):
+    # Given COM_RCL_EXCEPT bit 1 (hold), manual control used while armed, then hold selected
+    sim = make_sim("ground", overrides={"COM_RCL_EXCEPT": 2})
+    sim.fly(0.5)
+    sim.send(M.MAVLink_manual_control_message(1, 0, 0, 500, 0, 0))
+    sim.takeoff()
+    for _ in range(5):
+        sim.send(M.MAVLink_manual_control_message(1, 0, 0, 500, 0, 0))
+        sim.fly(0.1)
+    mark = sim.mark()
+    # When the manual control input stops
+    sim.fly(3.0)
+    # Then the loss is reported but no failsafe is taken in hold
+    texts = sim.texts(mark)
+    assert "Manual control lost" in texts and not any("Failsafe" in t for t in texts)
+    assert sim.nav == "LOITER"
