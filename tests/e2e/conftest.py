@@ -75,3 +75,38 @@ def pytest_terminal_summary(terminalreporter):
         terminalreporter.section("e2e flight times (wall clock, amv-sitl --lockstep-max)")
         for name, seconds, instance in _timings:
             terminalreporter.line(f"{name:32s} {seconds:6.1f} s  (instance {instance})")
+
+
+# -- the onboard flight log, judged as issue 8 asks: tilt, rotor saturation -----------------------------------
+
+@pytest.fixture
+def judge_log():
+    return flight_log_summary
+
+
+def flight_log_summary(ulg_path) -> dict:
+    """From an autopilot ULog (50 Hz): the largest tilt of the estimated attitude while armed (deg),
+    the longest run of samples with a rotor command at 0 or 1 (s), and the nav_state sequence."""
+    import numpy as np
+    from pyulog import ULog
+
+    u = ULog(str(ulg_path), ["vehicle_attitude", "actuator_motors", "vehicle_status"])
+    q = u.get_dataset("vehicle_attitude").data
+    cos_tilt = 1.0 - 2.0 * (q["q[1]"] ** 2 + q["q[2]"] ** 2)
+    max_tilt = float(np.degrees(np.arccos(np.clip(cos_tilt.min(), -1.0, 1.0))))
+    m = u.get_dataset("actuator_motors").data
+    c = np.column_stack([m[f"control[{i}]"] for i in range(4)])
+    sat = (c.max(axis=1) >= 0.999) | (c.min(axis=1) <= 0.001)
+    t = m["timestamp"] * 1e-6
+    longest, start = 0.0, None
+    for ti, s in zip(t, sat):
+        if s and start is None:
+            start = ti
+        elif not s and start is not None:
+            longest, start = max(longest, ti - start), None
+    if start is not None:
+        longest = max(longest, t[-1] - start)
+    nav = u.get_dataset("vehicle_status").data["nav_state"]
+    states = [int(nav[0])] + [int(b) for a, b in zip(nav[:-1], nav[1:]) if a != b]
+    return {"max_tilt_deg": max_tilt, "saturated_s": float(longest), "nav_states": states,
+            "duration_s": float(t[-1] - t[0])}

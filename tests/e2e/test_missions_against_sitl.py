@@ -50,12 +50,13 @@ def flight(free_instance, record_flight_time, tmp_path):
         record_flight_time(script, seconds, instance)
         assert p.returncode == 0, _tail(p)
         assert f"autopilot MAV_SYS_ID {instance + 1}" in p.stdout, _tail(p)
+        p.flight_logs = sorted((tmp_path / "state").rglob("flight_*.ulg"))  # the autopilot's ULogs
         return p
 
     return run
 
 
-def test_takeoff_and_land(flight):
+def test_takeoff_and_land(flight, judge_log):
     p = flight("takeoff_and_land")
     out = p.stdout
     for line in ("arming", "taking off", "landing", "landed and disarmed: OK"):
@@ -63,6 +64,31 @@ def test_takeoff_and_land(flight):
     alt = float(re.search(rf"in the air at {NUM} m", out).group(1))
     # the script waits for a relative altitude above 1.5 m and prints it to 2 decimals: 1.50 is a pass
     assert alt >= 1.5, _tail(p)
+    assert_flew_clean(p, judge_log)
+
+
+def assert_flew_clean(p: subprocess.CompletedProcess, judge_log) -> dict:
+    """Issue 8's judgement from the onboard log: within MPC_TILTMAX_AIR (45 deg, default), no rotor
+    saturated longer than 0.5 s, and no failure-detector, failsafe or link-loss STATUSTEXT (MAVSDK prints
+    them)."""
+    assert len(p.flight_logs) == 1, p.flight_logs
+    log = judge_log(p.flight_logs[0])
+    assert log["max_tilt_deg"] <= 45.0, log
+    assert log["saturated_s"] <= 0.5, log
+    for bad in ("failure detected", "Failsafe", "termination", "lost"):
+        assert bad not in p.stdout, _tail(p)
+    return log
+
+
+def test_offboard_position_steps(flight, judge_log):
+    # MAVSDK's offboard_position_ned example as a mission script: steps of 5 m and 10 m with a 90 deg
+    # yaw step, given as bare position setpoints; the shaping layer makes them flyable.
+    p = flight("offboard_steps")
+    out = p.stdout
+    assert "starting offboard" in out and out.count("  reached, heading") == 3, _tail(p)
+    assert "landed and disarmed" in out and OK.search(out), _tail(p)
+    log = assert_flew_clean(p, judge_log)
+    assert log["nav_states"][:2] == [4, 14] and log["nav_states"][-1] == 18, log  # LOITER, OFFBOARD, .., LAND
 
 
 def test_paper_reach(flight):
