@@ -11,12 +11,8 @@ commander owns one object per mode and `switch`es between them. ACRO is refused:
 flies it (body rates, no attitude limit) it would leave MPC_TILTMAX_AIR, which no setpoint may.
 
 Every cycle (at most every 20 ms): the active mode's update, the land detector (any mode, as
-PX4's), the auto-disarm COM_DISARM_LAND after landing, and the failsafes, in PX4's priority:
-the attitude failure detector (FD_FAIL_R / FD_FAIL_P for 0.3 s: motors off), the geofence
-(GF_ACTION), data-link loss (NAV_DLL_ACT after COM_DL_LOSS_T without a GCS heartbeat), RC loss
-(NAV_RCL_ACT after COM_RC_LOSS_T without MANUAL_CONTROL, once manual control was used while
-armed; COM_RCL_EXCEPT bits 0 mission, 1 hold, 2 offboard are exempt, RTL and LAND always are)
-and offboard loss (COM_OBL_RC_ACT after COM_OF_LOSS_T without a setpoint).
+PX4's), the auto-disarm COM_DISARM_LAND after landing, and the failsafes (autopilot.failsafe:
+failure detector, geofence, data-link, RC and offboard loss, in PX4's priority).
 """
 
 from __future__ import annotations
@@ -27,6 +23,7 @@ from mavlink_dialect import mavlink
 
 from autopilot.control.shaping import TranslationShaper
 from autopilot.core import FlightCore
+from autopilot.failsafe import Failsafes
 from autopilot.geo import LocalOrigin
 from autopilot.geofence import Geofence
 from autopilot.land_detector import LandDetector
@@ -52,7 +49,6 @@ MODE_BY_NUMBERS = {v: k for k, v in MODES.items()}
 MODE_CLASSES = (ManualStabilizedMode, AltitudeMode, PositionMode, OrbitMode, TakeoffMode, LoiterMode, MissionMode,
                 RtlMode, LandMode, FollowTargetMode, OffboardMode, StabilizedMode)
 FORCE_MAGIC = 21196  # PX4's "skip the checks" value of COMPONENT_ARM_DISARM param2
-TILT_TRIGGER_US = 300_000  # PX4's FD_FAIL_R_TTRI / FD_FAIL_P_TTRI default
 
 R = mavlink  # short alias for enums
 
@@ -79,16 +75,10 @@ class Commander:
         self.manual: ManualInput | None = None
         self.modes: dict[str, FlightMode] = {cls.name: cls(self) for cls in MODE_CLASSES}
         self.mode: FlightMode = self.modes["LOITER"]
-        self._gcs_last_us: int | None = None
-        self._gcs_lost = False
-        self._manual_used_armed = False
-        self._rc_lost = False
-        self._fence_breached = False
+        self.failsafes = Failsafes(self)
         self._landed_since: int | None = None
-        self._failsafe = False
         self._now_us = 0
         self._last_update_us: int | None = None
-        self._tilt_since: int | None = None
 
     # -- state the links report -------------------------------------------------------------
     @property
@@ -125,7 +115,7 @@ class Commander:
         if not self.core.state_valid:
             return R.MAV_STATE_UNINIT
         if self.armed:
-            return R.MAV_STATE_CRITICAL if self._failsafe else R.MAV_STATE_ACTIVE
+            return R.MAV_STATE_CRITICAL if self.failsafes.active else R.MAV_STATE_ACTIVE
         return R.MAV_STATE_STANDBY
 
     @property
@@ -221,21 +211,14 @@ class Commander:
             self.origin = origin
 
     def gcs_heartbeat(self, now_us: int) -> None:
-        self._gcs_last_us = now_us
-        if self._gcs_lost:
-            self._gcs_lost = False
-            self.say(R.MAV_SEVERITY_INFO, "Data link regained")
+        self.failsafes.gcs_heartbeat(now_us)
 
     def offboard_setpoint(self, now_us: int, sp: OffboardSetpoint) -> None:
         self.modes["OFFBOARD"].receive(now_us, sp)
 
     def manual_control(self, now_us: int, inp: ManualInput) -> None:
         self.manual = inp
-        if self.armed:
-            self._manual_used_armed = True
-        if self._rc_lost:
-            self._rc_lost = False
-            self.say(R.MAV_SEVERITY_INFO, "Manual control regained")
+        self.failsafes.manual_control()
 
     def follow_target(self, now_us: int, fix: TargetFix) -> None:
         self.modes["FOLLOW_TARGET"].receive(fix)
@@ -253,8 +236,7 @@ class Commander:
             return Result(R.MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: no offboard signal")
         self.core.arm()
         self.home = self.pos()
-        self._failsafe = False
-        self._manual_used_armed = self.manual_fresh(now_us)
+        self.failsafes.armed(self.manual_fresh(now_us))
         # Stow the arm (q = 0 by default: links forward) before any EE task. A drooped arm puts
         # the end-effector well below the centre of mass, and CLIK, which sees the measured roll
         # and pitch, then couples quadrotor tilt into its references strongly enough to go unstable
@@ -287,7 +269,7 @@ class Commander:
         if not self.armed:
             return Result(R.MAV_RESULT_DENIED, "Termination denied: not armed")
         self.core.disarm()
-        self._failsafe = True
+        self.failsafes.active = True
         self.say(R.MAV_SEVERITY_CRITICAL, "Flight termination: motors off")
         return ACCEPTED
 
@@ -444,7 +426,7 @@ class Commander:
                 self._detect_landing(now_us, st)
             if self.landed and self.armed:
                 self._auto_disarm(now_us)
-        self._failsafes(now_us)
+        self.failsafes.update(now_us)
         return self._take_events()
 
     def _take_events(self) -> Events:
@@ -472,86 +454,3 @@ class Commander:
             self.core.disarm()
             self.say(R.MAV_SEVERITY_INFO, "Disarmed after landing")
             self.events.mode_changed = True
-
-    def _failsafes(self, now_us: int) -> None:
-        p = self.params
-        st = self.core.bus.state
-        if self.armed and st is not None:
-            r_lim, p_lim = math.radians(p["FD_FAIL_R"]), math.radians(p["FD_FAIL_P"])
-            if (r_lim > 0 and abs(st.roll_rad) > r_lim) or (p_lim > 0 and abs(st.pitch_rad) > p_lim):
-                if self._tilt_since is None:
-                    self._tilt_since = now_us
-                elif now_us - self._tilt_since > TILT_TRIGGER_US:
-                    self.core.disarm()
-                    self._failsafe = True
-                    self.say(R.MAV_SEVERITY_EMERGENCY, "Attitude failure detected: motors off")
-                    self.events.mode_changed = True
-                    return
-            else:
-                self._tilt_since = None
-        if self.armed and not self.landed and st is not None:
-            self._geofence_check(now_us, st)
-        if self.armed and not self.landed and self._gcs_last_us is not None and not self._gcs_lost \
-                and now_us - self._gcs_last_us > p["COM_DL_LOSS_T"] * 1e6:
-            self._gcs_lost = True
-            self.say(R.MAV_SEVERITY_CRITICAL, "Data link lost")
-            self._failsafe_action(now_us, int(p["NAV_DLL_ACT"]), "data link loss")
-        if self.armed and self._manual_used_armed and not self._rc_lost and self.manual is not None \
-                and not self.manual_fresh(now_us):
-            self._rc_lost = True
-            self.say(R.MAV_SEVERITY_CRITICAL, "Manual control lost")
-            if not self.landed and not self._rc_loss_exempt():
-                self._failsafe_action(now_us, int(p["NAV_RCL_ACT"]), "manual control loss", force=False)
-        if self.nav == "OFFBOARD" and self.armed and not self.modes["OFFBOARD"].fresh(now_us):
-            self.say(R.MAV_SEVERITY_CRITICAL, "Offboard signal lost")
-            act = int(p["COM_OBL_RC_ACT"])
-            self._failsafe_action(now_us, {0: 1, 1: 1, 2: 1, 3: 2, 4: 3, 5: 1, 6: 6, 7: 6}.get(act, 1),
-                                  "offboard loss", force=True)
-
-    def _rc_loss_exempt(self) -> bool:
-        bits = int(self.params["COM_RCL_EXCEPT"])
-        return (self.nav in ("RTL", "LAND")
-                or (self.nav == "MISSION" and bits & 1) or (self.nav == "LOITER" and bits & 2)
-                or (self.nav == "OFFBOARD" and bits & 4))
-
-    def _geofence_check(self, now_us: int, st) -> None:
-        p = self.params
-        point = st.pos_ned_m
-        if int(p["GF_PREDICT"]):
-            a = p["MPC_ACC_HOR"]
-            vx, vy, vz = st.vel_ned_m_s
-            k = 0.5 * math.hypot(vx, vy) / a
-            kz = 0.5 * abs(vz) / min(p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"])
-            point = (point[0] + vx * k, point[1] + vy * k, point[2] + vz * kz)
-        reason = self.geofence_violation(point)
-        if reason is None:
-            self._fence_breached = False
-            return
-        if self._fence_breached:
-            return
-        self._fence_breached = True
-        act = int(p["GF_ACTION"])
-        if act == 0:
-            return
-        self.say(R.MAV_SEVERITY_CRITICAL, f"Geofence violation: {reason}")
-        if act == 1:
-            return
-        self._failsafe_action(now_us, {2: 1, 3: 2, 4: 5, 5: 3}.get(act, 1), "geofence", force=True)
-
-    def _failsafe_action(self, now_us: int, act: int, why: str, force: bool = False) -> None:
-        """NAV_DLL_ACT / NAV_RCL_ACT numbering: 0 none, 1 hold, 2 return, 3 land, 5 terminate, 6 disarm."""
-        if act == 0 and not force:
-            return
-        self._failsafe = True
-        if act in (5, 6):
-            self.core.disarm()
-            self.say(R.MAV_SEVERITY_CRITICAL, f"Failsafe ({why}): {'terminating' if act == 5 else 'disarming'}")
-            self.events.mode_changed = True
-        elif act == 2 and self.rtl(now_us).result == R.MAV_RESULT_ACCEPTED:
-            self.say(R.MAV_SEVERITY_WARNING, f"Failsafe ({why}): returning")
-        elif act == 3:
-            self.land(now_us)
-            self.say(R.MAV_SEVERITY_WARNING, f"Failsafe ({why}): landing")
-        else:
-            self.hold(now_us)
-            self.say(R.MAV_SEVERITY_WARNING, f"Failsafe ({why}): holding position")

@@ -26,10 +26,10 @@ Decisions (each pinned by a test):
   reference the vehicle follows exactly needs no error at all (in z the implicit Kdd solve leaves
   u_z = Kp [...] / (1 + Kp Kdd) + ff a_ref_up), and the rate of the tilt that acceleration needs
   (from the reference's jerk) as a roll / pitch rate feed-forward for the attitude loop; CLIK
-  gives no acceleration, so the paper's task is unchanged; conditional integration (anti-windup): only within POS_I_WIN_M of the
-  reference, and only while the reference moves slower than POS_I_VREF (so the integrators do
-  not wind up during an approach, yet still take out a steady disturbance such as wind or a
-  payload once the reference is at rest); integrator clamps.
+  gives no acceleration, so the paper's task is unchanged; conditional integration (anti-windup):
+  only within POS_I_WIN_M of the reference, and only while the reference moves slower than
+  POS_I_VREF (so the integrators do not wind up during an approach, yet still take out a steady
+  disturbance such as wind or a payload once the reference is at rest); integrator clamps.
 """
 
 from __future__ import annotations

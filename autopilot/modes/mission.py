@@ -158,7 +158,7 @@ class MissionMode(FlightMode):
         return r or self.c.params["NAV_ACC_RAD"]
 
     def _begin(self, now_us: int, it) -> None:
-        c, nav = self.c, self.nav
+        c = self.c
         cmd = it.command
         if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
             if math.isfinite(it.param2) and it.param2 > 0:

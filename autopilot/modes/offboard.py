@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 from autopilot.limits import motion_limits
 from autopilot.modes.base import ACCEPTED, FlightMode, R, Result
-from autopilot.topics import AttitudeTarget, EeTarget, TrajectorySetpoint
+from autopilot.topics import TrajectorySetpoint
 
 
 @dataclass

@@ -232,7 +232,7 @@ def test_px4s_allowlist_passes_unsigned_and_nothing_else(tmp_path):
         b.send(stranger, m)
     assert b.links["gcs"].received == received + 4 and b.policy.rejected_total == 0
     # The GCS heartbeat even feeds the data-link-loss check: a spoofed one can hold that failsafe off
-    assert b.vehicle.commander._gcs_last_us == 777_000
+    assert b.vehicle.commander.failsafes.gcs_last_us == 777_000
     for m in (M.MAVLink_param_request_list_message(1, 1), M.MAVLink_ping_message(1, 2, 0, 0),
               M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0)):
         b.send(stranger, m)
