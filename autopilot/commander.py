@@ -76,6 +76,7 @@ class Commander:
         self.modes: dict[str, FlightMode] = {cls.name: cls(self) for cls in MODE_CLASSES}
         self.mode: FlightMode = self.modes["LOITER"]
         self.failsafes = Failsafes(self)
+        self.cruise_m_s = 0.0  # DO_CHANGE_SPEED for the active mode (0: MPC_XY_CRUISE), as PX4's navigator
         self._landed_since: int | None = None
         self._now_us = 0
         self._last_update_us: int | None = None
@@ -194,6 +195,7 @@ class Commander:
         if mode is not self.mode:
             self.mode.exit(now_us)
             self.mode = mode
+            self.cruise_m_s = 0.0  # PX4 resets the cruising speed when a navigation mode starts
             self.events.mode_changed = True
         return r
 
@@ -370,6 +372,13 @@ class Commander:
             else:
                 q.append(lo + (v + 1.0) * 0.5 * (hi - lo))
         self.core.set_joint_target((q[0], q[1]))
+        return ACCEPTED
+
+    def change_speed(self, now_us: int, speed_m_s: float) -> Result:
+        """DO_CHANGE_SPEED: the horizontal speed of the active auto mode until the next mode change
+        (PX4's cruising speed; MPC_XY_CRUISE stays as it is), within MPC_XY_VEL_MAX."""
+        self.cruise_m_s = speed_m_s
+        self.mode.speed_changed(now_us)
         return ACCEPTED
 
     def start_mission(self, now_us: int) -> Result:

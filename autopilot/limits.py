@@ -24,7 +24,8 @@ PROFILES = ("auto", "offboard", "manual")
 
 def motion_limits(p: ParamStore, profile: str = "auto", speed_xy_m_s: float = 0.0,
                   speed_up_m_s: float = 0.0, speed_down_m_s: float = 0.0) -> MotionLimits:
-    """Limits for `profile`; a speed > 0 lowers (never raises) that profile's speed."""
+    """Limits for `profile`; a speed > 0 replaces that profile's speed, within the absolute maxima
+    (PX4's cruising speed: DO_CHANGE_SPEED, a reposition's ground speed, MPC_TKO_SPEED)."""
     vxy_max, vup_max, vdn_max = p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"]
     if profile == "auto":
         vxy, vup, vdn = p["MPC_XY_CRUISE"], p["MPC_Z_V_AUTO_UP"], p["MPC_Z_V_AUTO_DN"]
@@ -40,14 +41,12 @@ def motion_limits(p: ParamStore, profile: str = "auto", speed_xy_m_s: float = 0.
         yaw_acc = p["MC_YAW_ACC_MAX"]
     else:
         raise ValueError(f"unknown limits profile {profile!r} (choose from {', '.join(PROFILES)})")
-    for given, name in ((speed_xy_m_s, "xy"), (speed_up_m_s, "up"), (speed_down_m_s, "down")):
-        if given > 0.0:
-            if name == "xy":
-                vxy = min(vxy, given)
-            elif name == "up":
-                vup = min(vup, given)
-            else:
-                vdn = min(vdn, given)
+    if speed_xy_m_s > 0.0:
+        vxy = speed_xy_m_s
+    if speed_up_m_s > 0.0:
+        vup = speed_up_m_s
+    if speed_down_m_s > 0.0:
+        vdn = speed_down_m_s
     return MotionLimits(
         vel_xy_m_s=max(min(vxy, vxy_max), 0.05), vel_up_m_s=max(min(vup, vup_max), 0.05),
         vel_down_m_s=max(min(vdn, vdn_max), 0.05), acc_xy_m_s2=acc_xy, acc_up_m_s2=p["MPC_ACC_UP_MAX"],

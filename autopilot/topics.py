@@ -54,7 +54,7 @@ class EeTarget(NamedTuple):
 
 class PositionTarget(NamedTuple):
     """A plain "fly the body there" target (position and yaw), flown with the auto-mode limits
-    capped at `speed_m_s` (0: no cap). `FlightCore.set_position_target` turns it into a
+    at `speed_m_s` (0: MPC_XY_CRUISE). `FlightCore.set_position_target` turns it into a
     TrajectorySetpoint."""
 
     pos_ned_m: tuple[float, float, float]

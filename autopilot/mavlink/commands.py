@@ -129,9 +129,7 @@ def change_speed(ground, cmd: Command, now_us: int) -> Result:
     v, p = ground.v, cmd.p
     if not (math.isfinite(p[1]) and 0 < p[1] <= 20):
         return Result(M.MAV_RESULT_DENIED, "change speed: speed must be in (0, 20] m/s")
-    v.params.set("MPC_XY_CRUISE", p[1])
-    v.core.apply_params()
-    return ACCEPTED
+    return v.commander.change_speed(now_us, p[1])
 
 
 def flight_termination(ground, cmd: Command, now_us: int) -> Result:

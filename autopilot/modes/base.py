@@ -48,6 +48,8 @@ class FlightMode:
 
     name = ""
     needs_manual_input = False
+    flies_at_cruise = False  # a DO_CHANGE_SPEED re-flies its setpoint at the new speed
+
 
     def __init__(self, commander: "Commander"):
         self.c = commander
@@ -64,6 +66,13 @@ class FlightMode:
     def landed_phase(self) -> int | None:
         return None
 
+    def speed_changed(self, now_us: int) -> None:
+        """DO_CHANGE_SPEED while active: an auto mode flies its current setpoint at the new cruise
+        speed at once (PX4's navigator republishes the triplet with the new cruising speed)."""
+        t = self.c.core.bus.trajectory_setpoint
+        if self.flies_at_cruise and t is not None and t.limits is not None:
+            self.c.core.set_trajectory_setpoint(t._replace(limits=auto_limits(self.c)))
+
 
 def position_setpoint(now_us: int, pos_ned_m, yaw_rad: float, limits, vel_ned_m_s=(0.0, 0.0, 0.0),
                       acc_ned_m_s2=(math.nan,) * 3, yaw_rate_rad_s: float = math.nan) -> TrajectorySetpoint:
@@ -73,7 +82,9 @@ def position_setpoint(now_us: int, pos_ned_m, yaw_rad: float, limits, vel_ned_m_
 
 def auto_limits(c: "Commander", speed_xy_m_s: float = 0.0, speed_up_m_s: float = 0.0,
                 speed_down_m_s: float = 0.0):
-    return motion_limits(c.params, "auto", speed_xy_m_s, speed_up_m_s, speed_down_m_s)
+    """The auto limits at this horizontal speed (0: the commander's cruise speed, DO_CHANGE_SPEED's
+    or MPC_XY_CRUISE)."""
+    return motion_limits(c.params, "auto", speed_xy_m_s or c.cruise_m_s, speed_up_m_s, speed_down_m_s)
 
 
 def braking_point(pos_ned_m, vel_ned_m_s, acc_xy_m_s2: float, acc_z_m_s2: float) -> tuple[float, float, float]:

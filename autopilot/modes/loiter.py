@@ -15,6 +15,7 @@ from autopilot.modes.base import ACCEPTED, FlightMode, Result, auto_limits, posi
 
 class LoiterMode(FlightMode):
     name = "LOITER"
+    flies_at_cruise = True
 
     def __init__(self, c):
         super().__init__(c)

@@ -34,6 +34,7 @@ HOLD_ITEMS = (M.MAV_CMD_NAV_WAYPOINT, EE_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME)
 
 class MissionMode(FlightMode):
     name = "MISSION"
+    flies_at_cruise = True
 
     def __init__(self, c):
         super().__init__(c)
@@ -56,7 +57,14 @@ class MissionMode(FlightMode):
         nav.start(now_us)
         self._phase = "begin"
         self._cruise = None
+        for it in nav.items()[:nav.current()]:  # resumed: the speed the mission had set (PX4 replays it)
+            if it.command == M.MAV_CMD_DO_CHANGE_SPEED and math.isfinite(it.param2) and it.param2 > 0:
+                self._cruise = it.param2
         return ACCEPTED
+
+    def speed_changed(self, now_us: int) -> None:
+        self._cruise = self.c.cruise_m_s  # for the rest of the mission, as its own DO_CHANGE_SPEED item
+        super().speed_changed(now_us)
 
     def landed_phase(self) -> int | None:
         if self._phase in ("pretakeoff", "takeoff"):

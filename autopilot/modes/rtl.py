@@ -50,6 +50,7 @@ class RtlMotion:
 
 class RtlMode(FlightMode):
     name = "RTL"
+    flies_at_cruise = True
 
     def __init__(self, c):
         super().__init__(c)

@@ -431,15 +431,27 @@ def test_do_change_speed_out_of_range_is_denied(ground_sim, speed):
     assert sim.params["MPC_XY_CRUISE"] == before
 
 
-def test_do_change_speed_in_range_sets_the_cruise_speed(ground_sim):
-    sim = ground_sim
-    # When set_current_speed(2.0) arrives
+def test_do_change_speed_sets_the_cruise_speed_of_the_flight_not_the_parameter(flying_sim):
+    # Given a goto 40 m north at the default cruise speed (MPC_XY_CRUISE 5 m/s)
+    sim = flying_sim
+    n, e, d = sim.pos
+    lat, lon, alt = sim.commander.origin.to_global(n + 40.0, e, d)
+    assert sim.command_int(M.MAV_CMD_DO_REPOSITION, M.MAV_FRAME_GLOBAL_INT, -1, 1, math.nan, math.nan,
+                           int(lat * 1e7), int(lon * 1e7), alt).result == OK
+    sim.fly(4.0)
+    assert math.hypot(*sim.state.vel_ned_m_s[:2]) == pytest.approx(5.0, abs=0.3)
+    # When set_current_speed(2.0) arrives during the leg
     ack = sim.command(CHANGE_SPEED, 1, 2.0, -1, 0)
-    # Then it is ACCEPTED and MPC_XY_CRUISE reads back 2 m/s over the parameter protocol
+    sim.fly(3.0)
+    # Then, as PX4's navigator, the vehicle slows to 2 m/s at once, and MPC_XY_CRUISE is unchanged
     assert ack.result == OK
+    assert math.hypot(*sim.state.vel_ned_m_s[:2]) == pytest.approx(2.0, abs=0.2)
     mark = sim.send(M.MAVLink_param_request_read_message(1, 1, b"MPC_XY_CRUISE", -1))
     sim.fly(0.02)
-    assert sim.replies("PARAM_VALUE", mark)[0].param_value == pytest.approx(2.0)
+    assert sim.replies("PARAM_VALUE", mark)[0].param_value == pytest.approx(5.0)
+    # And the next mode (RTL) starts at the default again: PX4 resets the cruising speed on activation
+    assert sim.set_mode(4, 5).result == OK
+    assert sim.commander.cruise_m_s == 0.0
 
 
 # -- the end-effector ----------------------------------------------------------------------------

@@ -323,13 +323,15 @@ def test_mavsdk4_mission_example_with_pause_and_resume(ready):
 
 def fence_items(sim, lat0, lon0):
     """The geofence example: an inclusion polygon +-0.0001 deg around home, and a circle of radius 0 at
-    (0, 0) that MAVSDK sends when no circle is wanted."""
+    (0, 0) that the example adds when no circle is wanted; as MAVSDK's geofence plugin sends them
+    (MAV_FRAME_GLOBAL_INT, current = 1 on the first item, autocontinue 0, vertex count in param1)."""
     pts = [(lat0 - 1e-4, lon0 - 1e-4), (lat0 + 1e-4, lon0 - 1e-4), (lat0 + 1e-4, lon0 + 1e-4),
            (lat0 - 1e-4, lon0 + 1e-4)]
-    items = [mission_item(sim, i, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 4, 0, 0, 0,
-                          int(round(la * 1e7)), int(round(lo * 1e7)), 0.0, mtype=1) for i, (la, lo) in enumerate(pts)]
-    items.append(mission_item(sim, 4, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0.0, 0, 0, 0, 0, 0, 0.0,
-                              mtype=1))
+    items = [mission_item(sim, i, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 4, 0, 0, 0,
+                          int(round(la * 1e7)), int(round(lo * 1e7)), 0.0, current=int(i == 0), mtype=1)
+             for i, (la, lo) in enumerate(pts)]
+    items.append(mission_item(sim, 4, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0.0, 0, 0, 0, 0, 0,
+                              0.0, mtype=1))
     return items
 
 
