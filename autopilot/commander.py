@@ -197,6 +197,7 @@ class Commander:
             self.mode = mode
             self.cruise_m_s = 0.0  # PX4 resets the cruising speed when a navigation mode starts
             self.events.mode_changed = True
+        self.failsafes.mode_switched()
         return r
 
     def lift_off(self) -> None:

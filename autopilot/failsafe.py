@@ -12,8 +12,12 @@
 5. Offboard loss: COM_OBL_RC_ACT after COM_OF_LOSS_T without a setpoint (in OFFBOARD).
 
 Actions use NAV_DLL_ACT / NAV_RCL_ACT numbers (0 none, 1 hold, 2 return, 3 land, 5 terminate,
-6 disarm); each says what it did in a STATUSTEXT. Sans-IO: `update(now_us)` on the commander's
-clock; the commander forwards heartbeats, manual input and arming.
+6 disarm); each says what it did in a STATUSTEXT. A return or a landing is delayed as PX4 delays it
+(COM_FAIL_ACT_T, its failsafe framework): the vehicle holds first ("Failsafe activated: entering
+Hold for N seconds") and takes the action when the delay ends, unless the user selects a mode
+meanwhile (any mode command cancels it, as PX4's user-intended-mode change); hold, terminate and
+disarm act at once. Sans-IO: `update(now_us)` on the commander's clock; the commander forwards
+heartbeats, manual input, arming and mode switches.
 """
 
 from __future__ import annotations
@@ -37,6 +41,8 @@ class Failsafes:
         self.rc_lost = False
         self.fence_breached = False
         self.tilt_since: int | None = None
+        self.pending: tuple[int, int, str] | None = None  # (due_us, action, why): a delayed return or landing
+        self._acting = False
 
     # -- inputs ------------------------------------------------------------------------------
     def gcs_heartbeat(self, now_us: int) -> None:
@@ -55,6 +61,13 @@ class Failsafes:
     def armed(self, manual_fresh: bool) -> None:
         self.active = False
         self.manual_used_armed = manual_fresh
+        self.pending = None
+
+    def mode_switched(self) -> None:
+        """A mode was selected: by the user (or a mode of its own), not by a failsafe: a delayed
+        action is dropped (PX4 removes it when the user-intended mode changes)."""
+        if not self._acting:
+            self.pending = None
 
     # -- the periodic part -------------------------------------------------------------------
     def update(self, now_us: int) -> None:
@@ -62,6 +75,13 @@ class Failsafes:
         st = c.core.bus.state
         if c.armed and st is not None and self._attitude_failure(now_us, st):
             return
+        if self.pending is not None:
+            due, act, why = self.pending
+            if not c.armed or c.landed:
+                self.pending = None
+            elif now_us >= due:
+                self.pending = None
+                self._take(now_us, act, why)
         if c.armed and not c.landed and st is not None:
             self._geofence(now_us, st)
         if c.armed and not c.landed and self.gcs_last_us is not None and not self.gcs_lost \
@@ -124,11 +144,30 @@ class Failsafes:
             self.act(now_us, GF_ACTIONS.get(act, 1), "geofence", force=True)
 
     def act(self, now_us: int, act: int, why: str, force: bool = False) -> None:
-        """Take action `act` (NAV_DLL_ACT numbering); 0 does nothing unless `force` (then: hold)."""
+        """Take action `act` (NAV_DLL_ACT numbering); 0 does nothing unless `force` (then: hold).
+        A return or a landing waits COM_FAIL_ACT_T in hold first."""
         if act == 0 and not force:
             return
-        c = self.c
         self.active = True
+        delay_s = self.c.params["COM_FAIL_ACT_T"]
+        if act in (2, 3) and delay_s > 0.1:
+            if self.pending is None:
+                self.pending = (now_us + int(delay_s * 1e6), act, why)
+                self._take(now_us, 1, why, quiet=True)
+                self.c.say(R.MAV_SEVERITY_CRITICAL,
+                           f"Failsafe activated: entering Hold for {int(delay_s + 0.5)} seconds")
+            return
+        self._take(now_us, act, why)
+
+    def _take(self, now_us: int, act: int, why: str, quiet: bool = False) -> None:
+        self._acting = True
+        try:
+            self._do(now_us, act, why, quiet)
+        finally:
+            self._acting = False
+
+    def _do(self, now_us: int, act: int, why: str, quiet: bool) -> None:
+        c = self.c
         if act in (5, 6):
             c.core.disarm()
             c.say(R.MAV_SEVERITY_CRITICAL, f"Failsafe ({why}): {'terminating' if act == 5 else 'disarming'}")
@@ -140,4 +179,5 @@ class Failsafes:
             c.say(R.MAV_SEVERITY_WARNING, f"Failsafe ({why}): landing")
         else:
             c.hold(now_us)
-            c.say(R.MAV_SEVERITY_WARNING, f"Failsafe ({why}): holding position")
+            if not quiet:
+                c.say(R.MAV_SEVERITY_WARNING, f"Failsafe ({why}): holding position")

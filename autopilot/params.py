@@ -168,6 +168,8 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
        "commander"),
     _i("COM_RCL_EXCEPT", 0, "", 0, 7, "Modes exempt from manual control loss: bit 0 mission, 1 hold, 2 offboard",
        "commander"),
+    _f("COM_FAIL_ACT_T", 5.0, "s", 0.0, 25,
+       "Failsafe delay: hold this long before a failsafe return or landing (0 = act at once)", "commander"),
     _f("COM_OF_LOSS_T", 1.0, "s", 0.1, 60, "Offboard setpoint loss timeout", "commander"),
     _i("COM_OBL_RC_ACT", 0, "", 0, 7, "Offboard loss action: 0/5 hold, 3 return, 4 land, 6/7 disarm", "commander"),
     _i("GF_ACTION", 2, "", 0, 5, "Geofence breach: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land",

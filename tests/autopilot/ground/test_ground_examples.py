@@ -606,9 +606,13 @@ def test_manual_control_example_then_rc_loss_returns(ready):
     manual(sim, 0, 0, 0.5, 0)
     arm(sim)
     takeoff(sim)
-    sim.fly(5.0)
+    navs = set()
+    sim.fly(5.0, hook=lambda s: navs.add(s.nav))
     manual(sim, 0, 0, 0.5, 0)
     ack = sim.set_mode(3, 0)
+    # (the input stopped after arming: RC loss COM_RC_LOSS_T later; as PX4 the vehicle holds for
+    # COM_FAIL_ACT_T before it would return, and the example's POSCTL 5 s later cancels the return)
+    assert navs <= {"TAKEOFF", "LOITER"}, navs
     rng = random.Random(8)
     for _ in range(300):
         roll, pitch, throttle, yaw = table[rng.randrange(len(table))]

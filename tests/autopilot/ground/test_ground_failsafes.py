@@ -48,13 +48,17 @@ def test_data_link_loss_with_nav_dll_act_return_starts_rtl_and_the_regain_is_rep
     # When the heartbeats stop for COM_DL_LOSS_T (10 s)
     hb.on = False
     mark = sim.mark()
-    lost = sim.fly(sim.params["COM_DL_LOSS_T"] + 1.0, until=lambda: sim.nav == "RTL")
-    # Then "Data link lost" is announced COM_DL_LOSS_T after the last heartbeat and the vehicle returns
+    lost = sim.fly(sim.params["COM_DL_LOSS_T"] + 1.0, until=lambda: "Data link lost" in sim.texts(mark))
+    # Then "Data link lost" is announced COM_DL_LOSS_T after the last heartbeat
     assert lost
     assert (sim.now_us - hb.last_us) * 1e-6 == pytest.approx(sim.params["COM_DL_LOSS_T"], abs=0.1)
-    texts = sim.texts(mark)
-    assert "Data link lost" in texts
-    assert any("Failsafe" in t and "return" in t for t in texts)
+    # And, as PX4's failsafe framework, it holds COM_FAIL_ACT_T (5 s) before it returns
+    t_lost = sim.now_us
+    sim.fly(0.1)
+    assert "Failsafe activated: entering Hold for 5 seconds" in sim.texts(mark) and sim.nav == "LOITER"
+    assert sim.fly(6.0, until=lambda: sim.nav == "RTL")
+    assert (sim.now_us - t_lost) * 1e-6 == pytest.approx(sim.params["COM_FAIL_ACT_T"], abs=0.1)
+    assert any("Failsafe" in t and "return" in t for t in sim.texts(mark))
     after = sim.mark()
     sim.fly(1.1)
     assert sim.heartbeat(after).custom_mode == (4 << 16) | (5 << 24)  # AUTO RTL
@@ -80,3 +84,21 @@ def test_data_link_loss_is_not_declared_while_heartbeats_keep_coming(flying_sim)
     # Then nothing is declared and it keeps holding
     assert "Data link lost" not in sim.texts(mark)
     assert sim.nav == "LOITER" and sim.armed
+
+
+def test_a_mode_selected_during_the_failsafe_delay_cancels_the_delayed_return(flying_sim):
+    # Given a hovering vehicle with NAV_DLL_ACT = 2 whose GCS heartbeats stopped COM_DL_LOSS_T ago
+    sim = flying_sim
+    sim.param_set("NAV_DLL_ACT", 2, M.MAV_PARAM_TYPE_INT32)
+    sim.param_set("COM_DL_LOSS_T", 5.0)
+    hb = GcsHeartbeats(sim)
+    sim.fly(1.0, hook=hb)
+    mark = sim.mark()
+    assert sim.fly(6.0, until=lambda: "Failsafe activated: entering Hold for 5 seconds" in sim.texts(mark))
+    # When the user selects Hold during the 5 s delay (PX4: a user-intended mode change)
+    sim.fly(2.0)
+    assert sim.set_mode(4, 3).result == M.MAV_RESULT_ACCEPTED
+    # Then the delayed return is dropped: the vehicle keeps holding where it is
+    sim.fly(5.0)
+    assert sim.nav == "LOITER" and sim.armed
+    assert not any("return" in t for t in sim.texts(mark))

@@ -74,12 +74,15 @@ def test_geofence_breach_takes_gf_action(make_sim, action, nav, text):
     mark = sim.mark()
     # When it crosses the fence
     stream(sim, vel_sp(3.0, 0.0, 0.0), 10.0)
-    # Then the violation is announced once and the action taken (a warning leaves it in OFFBOARD)
+    # Then the violation is announced once and the action taken (a warning leaves it in OFFBOARD), a
+    # return or a landing after PX4's COM_FAIL_ACT_T hold
     texts = sim.texts(mark)
     assert sum("Geofence violation" in t for t in texts) == 1
-    assert sim.nav == nav
     if text:
-        assert any(text in t for t in texts)
+        assert "Failsafe activated: entering Hold for 5 seconds" in texts
+        sim.fly(sim.params["COM_FAIL_ACT_T"])
+        assert any(text in t for t in sim.texts(mark))
+    assert sim.nav == nav
 
 
 def test_gf_predict_acts_before_the_fence_is_crossed(make_sim):
