@@ -21,7 +21,8 @@ The rules, as PX4 documents them (docs.px4.io "Offboard Mode", commander's offbo
   failsafe (COM_OF_LOSS_T, COM_OBL_RC_ACT) acts instead of setpoints from old data.
 
 Setpoints are SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED with position, velocity and
-acceleration feed-forward, yaw and yaw rate (type_mask 0: all used, as PX4 takes them), or
+acceleration feed-forward, yaw and yaw rate (type_mask 0: all used, as PX4 takes them; an
+acceleration given as NaN, `NO_ACC`, is sent as ignored in the type_mask), or
 SET_ATTITUDE_TARGET (attitude quaternion and collective thrust 0..1, rates ignored) when the
 position loop runs on the companion.
 """
@@ -41,6 +42,9 @@ RETRY_US = 1_000_000
 SWITCH_ATTEMPTS = 3
 STATE_STALE_US = 300_000
 TYPE_MASK_ALL = 0
+TYPE_MASK_ACC_IGNORED = (M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                         | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
+NO_ACC = (math.nan, math.nan, math.nan)
 ATT_IGNORE_RATES = 0b111  # SET_ATTITUDE_TARGET: body roll, pitch, yaw rates ignored
 
 
@@ -165,6 +169,9 @@ class Offboard:
                                                          0.0, 0.0, 0.0, max(0.0, min(1.0, sp.thrust)))
         p, v, a = sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2
         yaw_rate = sp.yaw_rate_rad_s if math.isfinite(sp.yaw_rate_rad_s) else 0.0
+        mask = TYPE_MASK_ALL
+        if not all(math.isfinite(x) for x in a):
+            mask, a = TYPE_MASK_ACC_IGNORED, (0.0, 0.0, 0.0)
         return M.MAVLink_set_position_target_local_ned_message(
-            t_ms, sysid, FC_COMPID, M.MAV_FRAME_LOCAL_NED, TYPE_MASK_ALL, p[0], p[1], p[2], v[0], v[1], v[2],
+            t_ms, sysid, FC_COMPID, M.MAV_FRAME_LOCAL_NED, mask, p[0], p[1], p[2], v[0], v[1], v[2],
             a[0], a[1], a[2], sp.yaw_rad, yaw_rate)

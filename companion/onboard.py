@@ -27,8 +27,14 @@ protocol between them goes through `companion.mission_proxy`. The companion itse
 Control: the autopilot's own module shells, unchanged: `ReferenceShell` (the target, the
 minimum-jerk path and CLIK eq. 14) at SCH_CLIK_HZ on the flight controller's state, and
 `JointShell` (eq. 19 with gravity feed-forward) on every servo cycle. CLIK's body references go to
-PX4 as offboard setpoints (position, velocity, acceleration from the velocity's change, yaw and
-yaw rate); the joint references stay here. The servos hold the stowed arm while the flight
+PX4 as offboard setpoints: position, velocity feed-forward, yaw and yaw rate, no acceleration;
+the joint references stay here. The velocity is CLIK_VEL_FF times CLIK's rate, the feed-forward
+the flight controller's own end-effector mode gives its position loop: PX4 applies a setpoint's
+velocity at gain 1, and CLIK's rate is no trajectory's velocity (eq. 14 compensates the measured
+roll and pitch rates in it), so at gain 1 it closes a fast loop through the attitude that the
+onboard mode does not have. For the same reason no acceleration is sent: the difference of that
+rate jumps by metres per second squared from one 20 ms sample to the next (it was sent before,
+and PX4 would have applied it as the tilt feed-forward). The servos hold the stowed arm while the flight
 controller is armed and get no torque while it is disarmed (as the onboard joint loop).
 """
 
@@ -42,15 +48,16 @@ from pymavlink.dialects.v20 import common as _common
 
 from autopilot.commander import Commander
 from autopilot.core import JointShell, ReferenceShell
+from autopilot.geofence import Geofence
 from autopilot.kinematics import ArmGeometry
 from autopilot.mavlink.param_service import ParamService
 from autopilot.mavlink.telemetry import Telemetry
 from autopilot.params import ParamStore
-from autopilot.topics import Bus, EeTarget, JointState, PositionTarget
+from autopilot.topics import Bus, EeTarget, JointState, TrajectorySetpoint
 from companion.fc_client import PX4_AUTO_MISSION, PX4_MAIN_AUTO, FlightController
 from companion.mission_proxy import MissionProxy
 from companion.mocap import MocapForwarder
-from companion.offboard import Offboard, Setpoint
+from companion.offboard import NO_ACC, Offboard, Setpoint
 from companion.router import LOCAL, Router
 
 M = mavlink
@@ -106,11 +113,12 @@ class TargetRules:
 
     ee_target_problem = Commander.ee_target_problem
     geofence_violation = Commander.geofence_violation
-    _altitude_ok = Commander._altitude_ok
 
     def __init__(self, params):
         self.params = params
         self.home: tuple[float, float, float] | None = None
+        self.origin = None  # GF_MAX_HOR_DIST / GF_MAX_VER_DIST here; the fence mission is the FC's
+        self.geofence = Geofence(params)
 
 
 class Companion:
@@ -333,13 +341,14 @@ class Companion:
             self._set_ee(target)
 
     def _set_ee(self, target: EeTarget) -> None:
-        self.bus.position_target = None
+        self.bus.trajectory_setpoint = None
         self.bus.ee_target = target
 
     def _hold_body(self) -> None:
         st = self.fc.state
         if st is not None:
-            self.bus.position_target = PositionTarget(st.pos_ned_m, st.yaw_rad)
+            self.bus.trajectory_setpoint = TrajectorySetpoint(st.time_us, tuple(st.pos_ned_m), (0.0, 0.0, 0.0),
+                                                          yaw_rad=st.yaw_rad)
         self.bus.ee_target = None
 
     def _end_task(self, why: str = "") -> None:
@@ -465,20 +474,20 @@ class Companion:
         self.bus.state = st
         dt = self.clik_period_us * 1e-6 if self._last_clik_us is None else min((now_us - self._last_clik_us) * 1e-6, 0.1)
         self._last_clik_us = now_us
-        if self.bus.position_target is None and self.bus.ee_target is None:
+        if self.bus.trajectory_setpoint is None and self.bus.ee_target is None:
             self._hold_body()
         self.reference.run(now_us, dt)
         ref = self.bus.reference
         if ref is None or not self.offboard.streaming or self.bus.ee_target is None:
             self._prev_ref = None
             return
-        acc, yaw_rate = (0.0, 0.0, 0.0), 0.0
+        yaw_rate = 0.0
         if self._prev_ref is not None and dt > 0:
-            p = self._prev_ref
-            acc = tuple((a - b) / dt for a, b in zip(ref.vel_ned_m_s, p.vel_ned_m_s))
-            yaw_rate = math.remainder(ref.yaw_rad - p.yaw_rad, 2 * math.pi) / dt
+            yaw_rate = math.remainder(ref.yaw_rad - self._prev_ref.yaw_rad, 2 * math.pi) / dt
         self._prev_ref = ref
-        self.offboard.setpoint = Setpoint(ref.pos_ned_m, ref.vel_ned_m_s, acc, ref.yaw_rad, yaw_rate)
+        ff = self.params["CLIK_VEL_FF"]
+        self.offboard.setpoint = Setpoint(ref.pos_ned_m, tuple(ff * v for v in ref.vel_ned_m_s), NO_ACC,
+                                          ref.yaw_rad, yaw_rate)
 
     # -- outgoing ------------------------------------------------------------------------------
     def poll(self, now_us: int) -> dict[str, bytes]:

@@ -17,11 +17,18 @@ TranslationShaper (position, velocity, acceleration of the reference):
   setpoint with a velocity is a target moving with it, which the plan intercepts instead of
   chasing its last sample.
 - Once the reference is on the setpoint it locks: each new sample that continues the reference
-  (within LOCK_POS_M and LOCK_VEL_M_S of where the reference would be, and with a jerk within the
-  limit) is taken as it is. A stream that is already smooth and feasible (a companion computer
-  sending position, velocity and acceleration at 50 Hz) is therefore followed without lag, as
-  PX4's offboard mode does; a sample that does not continue it (a step, a jump, a limit) unlocks
-  the reference, which then flies to it.
+  (within LOCK_POS_M, LOCK_VEL_M_S and LOCK_ACC_M_S2 of where the reference would be) is taken as
+  it is, as PX4 hands a trajectory_setpoint to its position controller. A stream that is already
+  smooth and feasible (a companion computer sending position, velocity and acceleration at 50 Hz)
+  is therefore followed without lag, as PX4's offboard mode does; a sample that does not continue
+  it (a step, a jump, a limit) unlocks the reference, which then flies to it. The reference locks
+  (again) when a sample is within those tolerances of it, not only when the plan has "arrived"
+  (within ARRIVED_*): a plan chasing a moving stream never arrives while the stream's acceleration
+  changes faster than the jerk limit or differs from the acceleration it gives (none: NaN is "no
+  feed-forward", read as 0), and chasing it puts the plan's lag inside whatever closed loop makes
+  the stream (a companion's CLIK: a limit cycle of centimetres). The jerk limit shapes steps, not a
+  stream already on the reference (PX4 does not limit the jerk of offboard setpoints); locking
+  needs the acceleration within one period's jerk limit, so a step ends as its plan ends it.
 - A streamed sample is valid at its time stamp; until the next one it is extrapolated with its own
   velocity and acceleration (for at most EXTRAPOLATE_MAX_S).
 - Horizontal speed and acceleration limits are on the norm, as PX4's. ruckig limits each axis, so
@@ -49,8 +56,13 @@ from ruckig import (ControlInterface, InputParameter, OutputParameter, Result, R
 from autopilot.control.attitude import wrap_pi
 from autopilot.topics import AttitudeTarget, MotionLimits, TrajectorySetpoint
 
-LOCK_POS_M = 0.01
-LOCK_VEL_M_S = 0.1
+# A sample this close to where the reference would be is taken as it is (PX4 passes every sample to
+# its position controller): the position loop flies a 0.1 m, 0.3 m/s, 0.5 m/s^2 difference without
+# saturating, and a band narrower than the motion of a stream made in a closed loop with the vehicle
+# (a companion's CLIK swings its body reference by centimetres while it settles) never locks it.
+LOCK_POS_M = 0.1
+LOCK_VEL_M_S = 0.3
+LOCK_ACC_M_S2 = 0.5
 ARRIVED_POS_M = 0.001  # the plan has reached the setpoint (then the reference snaps onto it and locks)
 ARRIVED_VEL_M_S = 0.01
 ARRIVED_ACC_M_S2 = 0.05
@@ -185,19 +197,18 @@ class TranslationShaper:
         return kinds, tp, tv, ta
 
     # -- locked: follow the samples ----------------------------------------------------------
-    def _follow(self, kinds, tp, tv, ta, lim: MotionLimits) -> bool:
+    def _follow(self, kinds, tp, tv, ta, pos_tol_m: float, vel_tol_m_s: float, acc_tol_m_s2: float) -> bool:
+        """Take the sample as the reference if it continues it (within the tolerances)."""
         if ACC in kinds:
             return False
         dt = self.dt_s
-        jerk_step = 1.5 * lim.jerk_m_s3 * dt + 0.05
         new_p = [0.0] * 3
         for i in range(3):
             p, v, a = self.pos[i], self.vel[i], self.acc[i]
-            v_pred = v + a * dt
-            if abs(tv[i] - v_pred) > LOCK_VEL_M_S or abs(ta[i] - a) > jerk_step:
+            if abs(tv[i] - (v + a * dt)) > vel_tol_m_s or abs(ta[i] - a) > acc_tol_m_s2:
                 return False
             if kinds[i] == POS:
-                if abs(tp[i] - (p + v * dt + 0.5 * a * dt * dt)) > LOCK_POS_M:
+                if abs(tp[i] - (p + v * dt + 0.5 * a * dt * dt)) > pos_tol_m:
                     return False
                 new_p[i] = tp[i]
             else:
@@ -329,7 +340,11 @@ class TranslationShaper:
     def update(self, now_us: int, sp: TrajectorySetpoint, lim: MotionLimits) -> Motion:
         kinds, tp, tv, ta = self._target(now_us, sp, lim)
         a0 = list(self.acc)
-        if not (self.locked and self._follow(kinds, tp, tv, ta, lim)):
+        # Locking snaps the acceleration by at most one period's jerk limit (a step ends as its plan ends).
+        acc_tol = LOCK_ACC_M_S2 if self.locked else lim.jerk_m_s3 * self.dt_s
+        if self._follow(kinds, tp, tv, ta, LOCK_POS_M, LOCK_VEL_M_S, acc_tol):
+            self.locked = True
+        else:
             self.locked = self._plan(kinds, tp, tv, ta, lim)
         self.jerk = [(a - b) / self.dt_s for a, b in zip(self.acc, a0)]
         return self.motion()

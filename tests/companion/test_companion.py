@@ -11,6 +11,7 @@ from mavlink_dialect import Codec, mavlink as M
 
 from autopilot.params import ParamStore
 from gcs.protocol import statustext_of
+from companion.offboard import TYPE_MASK_ACC_IGNORED
 from companion.onboard import COMMON_IDS, Companion
 
 STEP_US = 2000
@@ -107,7 +108,9 @@ def test_offboard_streams_first_then_switches_with_px4s_custom_mode_and_flies_th
     assert max(b - a for a, b in zip(t_sp, t_sp[1:])) <= 500, "the stream never drops below 2 Hz"
     assert len(t_sp) / ((r.now - t0) * 1e-6) == pytest.approx(50, rel=0.1)
     sp = r.fc.setpoints[-1]
-    assert sp.type_mask == 0 and sp.coordinate_frame == M.MAV_FRAME_LOCAL_NED and sp.target_component == 1
+    # Position and velocity feed-forward, the acceleration ignored (CLIK gives none; see companion.onboard)
+    assert sp.type_mask == TYPE_MASK_ACC_IGNORED and sp.coordinate_frame == M.MAV_FRAME_LOCAL_NED
+    assert sp.target_component == 1 and (sp.afx, sp.afy, sp.afz) == (0.0, 0.0, 0.0)
     # The end-effector goes 0.2 m east: the arm is planar in x-z, so the body goes east.
     assert sp.y == pytest.approx(0.2, abs=0.02)
 

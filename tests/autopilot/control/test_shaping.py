@@ -75,6 +75,45 @@ def test_a_feasible_position_velocity_acceleration_stream_is_followed_without_la
         assert m.acc_ned_m_s2 == pytest.approx(sp.acc_ned_m_s2, abs=1e-9)
 
 
+def test_a_stream_whose_acceleration_changes_faster_than_the_jerk_limit_is_taken_as_it_is():
+    # Given the reference on its way (0.2 m/s) and a stream made in a closed loop with the vehicle: 4 cm
+    # off the reference, a slow swing in position and velocity, and an acceleration that jumps by
+    # 0.3 m/s^2 from one 20 ms sample to the next (15 m/s^3, above MPC_JERK_MAX 8)
+    s = TranslationShaper(DT)
+    s.reset((0.0, 0.0, -2.0), (0.2, 0.0, 0.0))
+
+    def sample(k):
+        t = k * DT
+        return TrajectorySetpoint(k * DT_US, (0.04 + 0.2 * t + 0.03 * math.sin(3 * t), 0.0, -2.0),
+                                  (0.2 + 0.09 * math.cos(3 * t), 0.0, 0.0),
+                                  (0.15 * (-1) ** k, 0.0, 0.0))
+    out = run(s, sample, 300)
+    # Then the reference locks onto it at the first sample and is the stream, sample by sample (no plan
+    # lag inside the loop that makes the stream)
+    assert s.locked
+    for k in range(300):
+        sp, m = sample(k + 1), out[k]
+        assert m.pos_ned_m == pytest.approx(sp.pos_ned_m, abs=1e-9)
+        assert m.vel_ned_m_s == pytest.approx(sp.vel_ned_m_s, abs=1e-9)
+        assert m.acc_ned_m_s2 == pytest.approx(sp.acc_ned_m_s2, abs=1e-9)
+
+
+def test_a_sample_beyond_the_lock_band_unlocks_and_is_flown_to():
+    # Given the reference locked at rest and a sample 0.15 m away (beyond LOCK_POS_M), still streamed
+    s = TranslationShaper(DT)
+    s.reset((0.0, 0.0, -2.0))
+    run(s, lambda k: TrajectorySetpoint(k * DT_US, (0.0, 0.0, -2.0), (0.0, 0.0, 0.0)), 5)
+    assert s.locked
+    out = run(s, lambda k: TrajectorySetpoint(k * DT_US, (0.15, 0.0, -2.0), (0.0, 0.0, 0.0)), 200)
+    # Then the reference does not jump: it moves there within the jerk limit and locks again at the end
+    assert out[0].pos_ned_m[0] < 0.001
+    acc_prev = 0.0
+    for m in out:
+        assert abs(m.acc_ned_m_s2[0] - acc_prev) <= LIM.jerk_m_s3 * DT * 1.01
+        acc_prev = m.acc_ned_m_s2[0]
+    assert out[-1].pos_ned_m[0] == pytest.approx(0.15, abs=1e-6) and s.locked
+
+
 def test_a_stream_sent_at_a_lower_rate_is_extrapolated_with_its_own_velocity_and_acceleration():
     # Given the same circle streamed at 10 Hz (each sample stamped with its time)
     r, w = 5.0, 2.0 / 5.0
