@@ -27,9 +27,13 @@ Decisions (each pinned by a test):
   u_z = Kp [...] / (1 + Kp Kdd) + ff a_ref_up), and the rate of the tilt that acceleration needs
   (from the reference's jerk) as a roll / pitch rate feed-forward for the attitude loop; CLIK
   gives no acceleration, so the paper's task is unchanged; conditional integration (anti-windup):
-  only within POS_I_WIN_M of the reference, and only while the reference moves slower than
-  POS_I_VREF (so the integrators do not wind up during an approach, yet still take out a steady
-  disturbance such as wind or a payload once the reference is at rest); integrator clamps.
+  only within POS_I_WIN_M of the reference, and only once the reference has moved slower than
+  POS_I_VREF for I_REST_S (so the integrators do not wind up during an approach, yet still take
+  out a steady disturbance such as wind or a payload once the reference is at rest; "for I_REST_S":
+  a streamed end-effector target is a staircase of short paths with rests between the samples,
+  as long as the stream's period in vehicle time, which depends on the simulation speed when the
+  stream is paced by wall clock: integrating in those rests wound the integrators up on the lag
+  during a line and overshot the end of it by a centimetre); integrator clamps.
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ from typing import NamedTuple
 from autopilot.control.shaping import limit_tilt
 
 _ZERO3 = (0.0, 0.0, 0.0)
+I_REST_S = 1.0  # POS_I_VREF: the reference counts as at rest once it has been slower for this long
 
 
 @dataclass(frozen=True)
@@ -89,7 +94,7 @@ def _all_finite(*groups) -> bool:
 class PositionPid:
     """Integrator state for the three axes (forward, left, up: the paper's heading axes)."""
 
-    __slots__ = ("g", "i_fwd", "i_left", "i_up")
+    __slots__ = ("g", "i_fwd", "i_left", "i_up", "rest_s")
 
     def __init__(self, gains: PositionGains):
         self.g = gains
@@ -97,6 +102,7 @@ class PositionPid:
 
     def reset(self) -> None:
         self.i_fwd = self.i_left = self.i_up = 0.0
+        self.rest_s = I_REST_S  # a reset is no motion: a hold integrates at once
 
     def update(self, pos_ned_m, vel_ned_m_s, acc_ned_m_s2, yaw_rad: float, roll_rad: float, pitch_rad: float,
                pos_ref_ned_m, vel_ref_ned_m_s, dt_s: float, acc_ref_ned_m_s2=_ZERO3,
@@ -121,7 +127,11 @@ class PositionPid:
         v_u = -(vel_ned_m_s[2] - ff * vel_ref_ned_m_s[2])
 
         vr = vel_ref_ned_m_s
-        if g.i_vref_m_s <= 0.0 or vr[0] * vr[0] + vr[1] * vr[1] + vr[2] * vr[2] < g.i_vref_m_s * g.i_vref_m_s:
+        if vr[0] * vr[0] + vr[1] * vr[1] + vr[2] * vr[2] < g.i_vref_m_s * g.i_vref_m_s:
+            self.rest_s += dt_s
+        else:
+            self.rest_s = 0.0
+        if g.i_vref_m_s <= 0.0 or self.rest_s >= I_REST_S:
             self.i_fwd = _integrate(self.i_fwd, e_f, dt_s, g.i_window_m, g.i_limit)
             self.i_left = _integrate(self.i_left, e_l, dt_s, g.i_window_m, g.i_limit)
             self.i_up = _integrate(self.i_up, e_u, dt_s, g.i_window_m, g.i_limit)

@@ -15,7 +15,7 @@ from dataclasses import replace
 
 import pytest
 
-from autopilot.control.position import AttitudeDemand, PositionGains, PositionPid
+from autopilot.control.position import I_REST_S, AttitudeDemand, PositionGains, PositionPid
 from autopilot.params import ParamStore
 
 G = 9.80665
@@ -397,3 +397,26 @@ def test_single_nan_sample_does_not_poison_later_demands(kw):
     assert d.roll_rad == pytest.approx(fresh.roll_rad, abs=1e-9)
     assert d.pitch_rad == pytest.approx(fresh.pitch_rad, abs=1e-9)
     assert d.thrust_n == pytest.approx(fresh.thrust_n, rel=1e-6)
+
+
+def test_the_integrators_wait_until_the_reference_has_rested_for_i_rest_s():
+    """POS_I_VREF: a staircase of short moves with rests shorter than I_REST_S (a streamed end-effector
+    target, paced by wall clock, in vehicle time) is a motion: nothing is integrated in its rests."""
+    g = replace(PAPER, i_vref_m_s=0.01)
+    pid = PositionPid(g)
+    pid.rest_s = 0.0  # the reference has just moved
+    moving, resting = (0.1, 0.0, 0.0), ZERO
+    # Given a 2 cm error and a reference that moves for 60 ms, then rests 300 ms, five times
+    for _ in range(5):
+        for _ in range(3):
+            demand(pos_ref=(0.02, 0.0, 0.0), vel_ref=moving, gains=g, dt=DT, pid=pid)
+        for _ in range(15):
+            demand(pos_ref=(0.02, 0.0, 0.0), vel_ref=resting, gains=g, dt=DT, pid=pid)
+    # Then the integrators are still empty
+    assert (pid.i_fwd, pid.i_left, pid.i_up) == (0.0, 0.0, 0.0)
+    # And once the reference has rested for I_REST_S they integrate the error
+    n = int(round(I_REST_S / DT)) + 25
+    for _ in range(n):
+        demand(pos_ref=(0.02, 0.0, 0.0), vel_ref=resting, gains=g, dt=DT, pid=pid)
+    integrating = n - (int(round(I_REST_S / DT)) - 15)  # the last rest of the staircase counts
+    assert pid.i_fwd == pytest.approx(0.02 * integrating * DT, rel=0.1)
