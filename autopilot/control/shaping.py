@@ -17,7 +17,7 @@ TranslationShaper (position, velocity, acceleration of the reference):
   setpoint with a velocity is a target moving with it, which the plan intercepts instead of
   chasing its last sample.
 - Once the reference is on the setpoint it locks: each new sample that continues the reference
-  (within LOCK_POS_M, LOCK_VEL_M_S and LOCK_ACC_M_S2 of where the reference would be) is taken as
+  (within LOCK_POS_M and LOCK_VEL_M_S of where the reference would be) is taken as
   it is, as PX4 hands a trajectory_setpoint to its position controller. A stream that is already
   smooth and feasible (a companion computer sending position, velocity and acceleration at 50 Hz)
   is therefore followed without lag, as PX4's offboard mode does; a sample that does not continue
@@ -27,8 +27,11 @@ TranslationShaper (position, velocity, acceleration of the reference):
   changes faster than the jerk limit or differs from the acceleration it gives (none: NaN is "no
   feed-forward", read as 0), and chasing it puts the plan's lag inside whatever closed loop makes
   the stream (a companion's CLIK: a limit cycle of centimetres). The jerk limit shapes steps, not a
-  stream already on the reference (PX4 does not limit the jerk of offboard setpoints); locking
-  needs the acceleration within one period's jerk limit, so a step ends as its plan ends it.
+  stream already on the reference (PX4 does not limit the jerk of offboard setpoints). Locked, a
+  sample's acceleration is taken as it is within LOCK_ACC_M_S2 of the reference's, a larger jump
+  (and the difference left when a stream locks) is ramped in at the jerk limit; a setpoint without
+  a velocity or with a zero one (a point to fly to) locks only once the plan's acceleration is within one period's
+  jerk of it, so a step ends as its plan ends it.
 - A streamed sample is valid at its time stamp; until the next one it is extrapolated with its own
   velocity and acceleration (for at most EXTRAPOLATE_MAX_S).
 - Horizontal speed and acceleration limits are on the norm, as PX4's. ruckig limits each axis, so
@@ -158,12 +161,14 @@ class TranslationShaper:
         self.acc = [0.0, 0.0, 0.0]
         self.jerk = [0.0, 0.0, 0.0]
         self.locked = False
+        self._ramping = False  # locked, the acceleration still ramping towards the stream's
         self.errors = 0  # ruckig refusals (should stay 0; the reference then brakes)
 
     def reset(self, pos_ned_m, vel_ned_m_s=(0.0, 0.0, 0.0), acc_ned_m_s2=(0.0, 0.0, 0.0)) -> None:
         self.pos, self.vel, self.acc = list(pos_ned_m), list(vel_ned_m_s), list(acc_ned_m_s2)
         self.jerk = [0.0, 0.0, 0.0]
         self.locked = False
+        self._ramping = False
 
     def motion(self) -> Motion:
         return Motion(tuple(self.pos), tuple(self.vel), tuple(self.acc), tuple(self.jerk))
@@ -197,23 +202,32 @@ class TranslationShaper:
         return kinds, tp, tv, ta
 
     # -- locked: follow the samples ----------------------------------------------------------
-    def _follow(self, kinds, tp, tv, ta, pos_tol_m: float, vel_tol_m_s: float, acc_tol_m_s2: float) -> bool:
-        """Take the sample as the reference if it continues it (within the tolerances)."""
+    def _follow(self, kinds, tp, tv, ta, acc_exact_m_s2: float, acc_step_m_s2: float | None) -> bool:
+        """Take the sample as the reference if it continues it (within LOCK_POS_M and LOCK_VEL_M_S).
+        Its acceleration is taken as it is within `acc_exact_m_s2` of the reference's, else ramped
+        towards it by `acc_step_m_s2` (None: the sample does not continue the reference)."""
         if ACC in kinds:
             return False
         dt = self.dt_s
-        new_p = [0.0] * 3
+        new_p, new_a = [0.0] * 3, [0.0] * 3
         for i in range(3):
             p, v, a = self.pos[i], self.vel[i], self.acc[i]
-            if abs(tv[i] - (v + a * dt)) > vel_tol_m_s or abs(ta[i] - a) > acc_tol_m_s2:
+            if abs(tv[i] - (v + a * dt)) > LOCK_VEL_M_S:
                 return False
+            da = ta[i] - a
+            if abs(da) <= acc_exact_m_s2:
+                new_a[i] = ta[i]
+            elif acc_step_m_s2 is None:
+                return False
+            else:
+                new_a[i] = a + (acc_step_m_s2 if da > 0.0 else -acc_step_m_s2)
             if kinds[i] == POS:
-                if abs(tp[i] - (p + v * dt + 0.5 * a * dt * dt)) > pos_tol_m:
+                if abs(tp[i] - (p + v * dt + 0.5 * a * dt * dt)) > LOCK_POS_M:
                     return False
                 new_p[i] = tp[i]
             else:
                 new_p[i] = p + 0.5 * (v + tv[i]) * dt
-        self.pos, self.vel, self.acc = new_p, list(tv), list(ta)
+        self.pos, self.vel, self.acc = new_p, list(tv), new_a
         return True
 
     # -- unlocked: fly to the setpoint -------------------------------------------------------
@@ -340,9 +354,18 @@ class TranslationShaper:
     def update(self, now_us: int, sp: TrajectorySetpoint, lim: MotionLimits) -> Motion:
         kinds, tp, tv, ta = self._target(now_us, sp, lim)
         a0 = list(self.acc)
-        # Locking snaps the acceleration by at most one period's jerk limit (a step ends as its plan ends).
-        acc_tol = LOCK_ACC_M_S2 if self.locked else lim.jerk_m_s3 * self.dt_s
-        if self._follow(kinds, tp, tv, ta, LOCK_POS_M, LOCK_VEL_M_S, acc_tol):
+        # A stream (a setpoint with a velocity) locks within LOCK_POS_M and LOCK_VEL_M_S, its
+        # acceleration ramped in at the jerk limit; a point to fly to only once the plan's acceleration
+        # is within one period's jerk of its own (a step ends as its plan ends it).
+        jerk_step = lim.jerk_m_s3 * self.dt_s
+        stream = any(_finite(v) and v != 0.0 for v in sp.vel_ned_m_s)
+        if self.locked:
+            exact = jerk_step if self._ramping else LOCK_ACC_M_S2
+            followed = self._follow(kinds, tp, tv, ta, exact, jerk_step)
+        else:
+            followed = self._follow(kinds, tp, tv, ta, jerk_step, jerk_step if stream else None)
+        if followed:
+            self._ramping = any(a != b for a, b in zip(self.acc, ta))
             self.locked = True
         else:
             self.locked = self._plan(kinds, tp, tv, ta, lim)

@@ -98,6 +98,24 @@ def test_a_stream_whose_acceleration_changes_faster_than_the_jerk_limit_is_taken
         assert m.acc_ned_m_s2 == pytest.approx(sp.acc_ned_m_s2, abs=1e-9)
 
 
+def test_a_stream_locks_at_once_and_its_acceleration_is_ramped_in_at_the_jerk_limit():
+    # Given the reference accelerating at 2 m/s^2 and a stream 5 cm off it, moving at 0.1 m/s with no
+    # acceleration feed-forward (a companion's: position and velocity only)
+    s = TranslationShaper(DT)
+    s.reset((0.0, 0.0, -2.0), (0.1, 0.0, 0.0), (2.0, 0.0, 0.0))
+
+    def sample(k):
+        return TrajectorySetpoint(k * DT_US, (0.05 + 0.1 * k * DT, 0.0, -2.0), (0.1, 0.0, 0.0))
+    out = run(s, sample, 40)
+    # Then it is locked from the first sample: position and velocity are the stream's, and the
+    # acceleration comes down to 0 at MPC_JERK_MAX, then stays there
+    assert s.locked
+    for k, m in enumerate(out):
+        assert m.pos_ned_m == pytest.approx(sample(k + 1).pos_ned_m, abs=1e-9)
+        assert m.vel_ned_m_s == pytest.approx((0.1, 0.0, 0.0), abs=1e-9)
+        assert m.acc_ned_m_s2[0] == pytest.approx(max(0.0, 2.0 - LIM.jerk_m_s3 * DT * (k + 1)), abs=1e-9)
+
+
 def test_a_sample_beyond_the_lock_band_unlocks_and_is_flown_to():
     # Given the reference locked at rest and a sample 0.15 m away (beyond LOCK_POS_M), still streamed
     s = TranslationShaper(DT)
