@@ -64,6 +64,51 @@ def _recv(conn, types, cond=lambda m: True, timeout_s: float = 10.0):
     return None
 
 
+def _command(conn, sysid: int, command: int, *params: float, tries: int = 3, timeout_s: float = 3.0):
+    """COMMAND_LONG as a ground station sends it: retransmitted (confirmation + 1) until acknowledged.
+
+    Under --lockstep-max the API link carries a few thousand messages per wall second; a Python
+    client on a loaded machine falls behind and its socket drops datagrams (pymavlink counts the
+    sequence gaps), so a single try can lose the ACK although the vehicle answered.
+    """
+    p = (list(params) + [0.0] * 7)[:7]
+    for confirmation in range(tries):
+        conn.mav.command_long_send(sysid, 1, command, confirmation, *p)
+        ack = _recv(conn, "COMMAND_ACK", lambda m: m.command == command, timeout_s)
+        if ack is not None:
+            return ack
+    return None
+
+
+def _download_by_log_protocol(conn, sysid: int, log_id: int, size: int, rounds: int = 5) -> bytes:
+    """LOG_REQUEST_DATA for the whole log, then for each range still missing, as MAVProxy's log
+    module does when datagrams were lost."""
+    chunks: dict[int, bytes] = {}
+    missing = [(0, size)]
+    for _ in range(rounds):
+        for ofs, count in missing:
+            conn.mav.log_request_data_send(sysid, 1, log_id, ofs, count)
+        while True:
+            d = _recv(conn, "LOG_DATA", timeout_s=2.0)
+            if d is None:
+                break
+            if d.count:
+                chunks[d.ofs] = bytes(d.data[:d.count])
+            if sum(len(c) for c in chunks.values()) >= size:
+                break
+        missing, at = [], 0
+        for ofs in sorted(chunks):
+            if ofs > at:
+                missing.append((at, ofs - at))
+            at = max(at, ofs + len(chunks[ofs]))
+        if at < size:
+            missing.append((at, size - at))
+        if not missing:
+            break
+    assert not missing, f"LOG_DATA still missing {missing[:3]} after {rounds} rounds"
+    return b"".join(chunks[o] for o in sorted(chunks))
+
+
 def test_pymavlink_downloads_the_flight_log_by_log_protocol_and_ftp(stack):
     from pymavlink.mavftp import MAVFTP
 
@@ -77,36 +122,31 @@ def test_pymavlink_downloads_the_flight_log_by_log_protocol_and_ftp(stack):
         # the onboard profile streams HIGHRES_IMU (PX4: 50 Hz)
         assert _recv(conn, "HIGHRES_IMU") is not None
         # failure injection is refused while SYS_FAILURE_EN is 0, with the reason
-        conn.mav.command_long_send(sysid, 1, M.MAV_CMD_INJECT_FAILURE, 0, M.FAILURE_UNIT_SENSOR_GPS,
-                                   M.FAILURE_TYPE_OFF, 0, 0, 0, 0, 0)
-        ack = _recv(conn, "COMMAND_ACK", lambda m: m.command == M.MAV_CMD_INJECT_FAILURE)
+        ack = _command(conn, sysid, M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF)
         assert ack is not None and ack.result == M.MAV_RESULT_DENIED
         assert _recv(conn, "STATUSTEXT", lambda m: "SYS_FAILURE_EN" in m.text) is not None
         # arm and disarm once on the ground: a flight log is written
         ok = _recv(conn, "SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 30)
         assert ok is not None, "the vehicle never became armable"
         for arm in (1, 0):
-            conn.mav.command_long_send(sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, arm, 0, 0, 0, 0, 0, 0)
-            ack = _recv(conn, "COMMAND_ACK", lambda m: m.command == M.MAV_CMD_COMPONENT_ARM_DISARM)
+            ack = _command(conn, sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, arm)
             assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, (arm, ack)
             time.sleep(1.0)
         files = sorted(stack["logs"].glob("*.ulg"))
         assert len(files) == 1
         onboard = files[0].read_bytes()
         # the log protocol, as MAVProxy's `log list` / `log download` use it
-        conn.mav.log_request_list_send(sysid, 1, 0, 0xFFFF)
-        entry = _recv(conn, "LOG_ENTRY")
+        entry = None
+        for _ in range(3):  # retried as MAVProxy's `log list` does
+            conn.mav.log_request_list_send(sysid, 1, 0, 0xFFFF)
+            entry = _recv(conn, "LOG_ENTRY", timeout_s=3.0)
+            if entry is not None:
+                break
+        assert entry is not None, "no LOG_ENTRY"
         assert (entry.id, entry.num_logs, entry.size) == (0, 1, len(onboard))
-        conn.mav.log_request_data_send(sysid, 1, 0, 0, 0xFFFFFFFF)
-        got = bytearray(len(onboard))
-        seen = 0
-        while seen < len(onboard):
-            d = _recv(conn, "LOG_DATA", timeout_s=5.0)
-            assert d is not None, f"LOG_DATA stopped at {seen} of {len(onboard)} bytes"
-            got[d.ofs:d.ofs + d.count] = bytes(d.data[:d.count])
-            seen += d.count
+        got = _download_by_log_protocol(conn, sysid, entry.id, entry.size)
         conn.mav.log_request_end_send(sysid, 1)
-        assert bytes(got) == onboard
+        assert got == onboard
         # pymavlink's own MAVLink FTP client
         ftp = MAVFTP(conn, sysid, 1)
         listing = ftp.cmd_list(["/log"])
