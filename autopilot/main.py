@@ -444,8 +444,11 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
         flight_log.close()
         for f in flight_log.files:
             log(f"flight log {f}")
-        for _, sock, _ in links:
+        for lk, sock, _ in links:
             sock.close()
+            st = lk.codec.stats()
+            log(f"ground link {lk.name}: {lk.received} messages, {st['bad_frames']} bad frames "
+                f"({st['bad_bytes']} bytes) skipped")
         if link is not None:
             st = link.stats
             log(f"{st.sensor_samples} sensor samples, {st.actuator_replies} actuator replies, "
