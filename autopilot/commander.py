@@ -113,6 +113,8 @@ class Commander:
 
     @property
     def system_status(self) -> int:
+        if self.core.link_lost is not None:
+            return R.MAV_STATE_CRITICAL  # no sensor data: whatever the state says is stale
         if not self.core.state_valid:
             return R.MAV_STATE_UNINIT
         if self.armed:
@@ -130,6 +132,8 @@ class Commander:
     def prearm_problems(self) -> list[str]:
         """Why arming would be refused now (empty: SYS_STATUS reports PREARM_CHECK healthy)."""
         out = []
+        if self.core.link_lost is not None:
+            out.append(f"sensor data lost: {self.core.link_lost}")
         problem = self.core.estimator_health().problem  # names the missing aid
         if problem or not self.core.state_valid:
             out.append(problem or "no valid position estimate")

@@ -26,6 +26,7 @@ from autopilot.control.shaping import AttitudeShaper, TranslationShaper, YawShap
 from autopilot.control.trajectory import distance, min_jerk, min_jerk_duration_s
 from autopilot.estimation.estimator import G_M_S2, Estimator, TruthSource
 from autopilot.estimation.health import EstimatorHealth, SensorMonitors
+from autopilot.incidents import Incidents
 from autopilot.kinematics import (
     ArmGeometry,
     arm_gravity_moment_b,
@@ -361,7 +362,20 @@ class FlightCore:
         self.idle_cmd = self.params["MOT_IDLE"]
         self.sensors = SensorMonitors()
         self._imu_monitor = self.sensors.imu
+        self.incidents = Incidents()  # bad input dropped and handler failures contained, for the links to report
+        self.link_lost: str | None = None  # why no sensor data arrives (set by the process shell), None while it does
         self.time_us = 0  # the last step's sensor time
+        self._build()
+
+    def reinitialize(self) -> None:
+        """Back to the state after boot (disarmed, a new estimator, no targets, fresh sensor
+        monitors, the loops rescheduled), keeping the parameters and the incident counts: what a
+        plant restart or a sensor-time discontinuity needs before the new samples are used."""
+        self.armed = False
+        self.idle = False
+        self.sensors = SensorMonitors()
+        self._imu_monitor = self.sensors.imu
+        self.time_us = 0
         self._build()
 
     def _build(self, keep_estimator: bool = False) -> None:

@@ -61,6 +61,11 @@ class Navigator:
     def set_current(self, seq: int) -> None:
         self._set_current(seq)
 
+    def reset(self) -> None:
+        """Not started, as after boot (the mission itself is the mission server's and stays)."""
+        self.reached = []
+        self.state = STATE_NOT_STARTED
+
     def has_mission(self) -> bool:
         return bool(self._items())
 

@@ -5,7 +5,17 @@ link) and ground-link bytes, and it never reads a clock (time is the sensor cloc
 `log_dir` is where the onboard ULogs are (served by the ground links' log and FTP services, the
 FTP root's `log` folder as in PX4 SITL); `failures` is the failure injection the sim link applies.
 While there is no valid position estimate, the reason (the missing aid, by name) is sent as a
-STATUSTEXT each time it changes, as PX4 reports a failing preflight check."""
+STATUSTEXT each time it changes, as PX4 reports a failing preflight check.
+
+Links lost and restored (the process shell calls these; all sans-IO):
+- `sensor_link_lost(now_us, why)` while no sensor data arrives: the heartbeat says MAV_STATE_CRITICAL,
+  SYS_STATUS reports no healthy sensor, arming is refused, and a CRITICAL STATUSTEXT says why;
+  `sensor_link_regained(now_us)` when samples come again (INFO).
+- `reinitialize(old_us, new_us)` when the sensor clock jumps (a plant restart or a time
+  discontinuity, detected by the sim link): everything that lived on the old clock starts again,
+  as after a reboot: disarmed, a new estimator, no targets, home and origin taken anew, the
+  commander on the ground in LOITER, injected failures cleared, the ground streams rescheduled.
+  Parameters, the mission and the signing key are kept. A CRITICAL STATUSTEXT says what happened."""
 
 from __future__ import annotations
 
@@ -58,7 +68,7 @@ class Vehicle:
         self.missions = MissionServer(system_id, component_id, validate=self._validate, on_change=self._mission_changed)
         self.navigator = Navigator(lambda: self.missions.items(0), lambda: self.missions.current_seq,
                                    self.missions.set_current, ee_items=self.ee_services)
-        self.commander = Commander(self.core, params, self.navigator, fence_items=lambda: self.missions.items(1))
+        self.commander = self._new_commander()
         self.failures = FailureInjector(params, seed=system_id)
         self.ground = GroundLinks(self, signing)
         self.boot_us: int = 0
@@ -69,6 +79,40 @@ class Vehicle:
         self._wall0 = time.time()
         self._check_us = 0
         self._problem: str | None = None
+        self.reinitializations = 0
+
+    def _new_commander(self) -> Commander:
+        return Commander(self.core, self.params, self.navigator, fence_items=lambda: self.missions.items(1))
+
+    # -- links lost and restored -------------------------------------------------------------
+    def sensor_link_lost(self, now_us: int, why: str) -> None:
+        if self.core.link_lost is None:
+            self.core.link_lost = why
+            self.ground.broadcast(self.ground_statustext(2, f"Sensor data lost: {why}"))  # CRITICAL
+
+    def sensor_link_regained(self, now_us: int) -> None:
+        if self.core.link_lost is not None:
+            self.core.link_lost = None
+            self.ground.broadcast(self.ground_statustext(6, "Sensor data regained"))  # INFO
+
+    def reinitialize(self, old_us: int, new_us: int) -> None:
+        was = "armed" if self.core.armed else "disarmed"
+        self.reinitializations += 1
+        self.core.reinitialize()
+        self.commander = self._new_commander()
+        self.navigator.reset()
+        self.failures.faults.clear()
+        self.failures.sensor_faults = False
+        self.boot_us = 0
+        self.last_gps = None
+        self.gps_ok = False
+        self._first_state_us = None
+        self._check_us = 0
+        self._problem = None
+        self.ground.restart_clock()
+        self.ground.broadcast(self.ground_statustext(
+            2, f"Sensor time jumped from {old_us * 1e-6:.3f} s to {new_us * 1e-6:.3f} s (simulator restarted?): "
+               f"re-initialised ({was} before; now disarmed, estimator reset)"))
 
     # -- wiring ------------------------------------------------------------------------------
     def _param_changed(self, name: str, value: float) -> None:

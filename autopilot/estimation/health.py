@@ -48,7 +48,8 @@ MISSING_MAG = "no magnetometer (HIL_SENSOR mag) received: GPS aiding needs it"
 class SensorMonitor:
     """One input stream: arrival times, last value, and the timeout / stale / finite checks."""
 
-    __slots__ = ("name", "timeout_us", "check_stale", "time_us", "prev_us", "value", "samples", "equal")
+    __slots__ = ("name", "timeout_us", "check_stale", "time_us", "prev_us", "value", "samples", "equal",
+                 "rejected", "rejected_us", "reject_reason")
 
     def __init__(self, name: str, check_stale: bool = False):
         self.name = name
@@ -59,6 +60,15 @@ class SensorMonitor:
         self.value: tuple | None = None
         self.samples = 0
         self.equal = 0
+        self.rejected = 0  # samples dropped at the boundary (`autopilot.mavlink.hil_checks`)
+        self.rejected_us: int | None = None
+        self.reject_reason = ""
+
+    def reject(self, time_us: int, reason: str) -> None:
+        """A sample of this stream failed the boundary checks: the stream is unhealthy for a timeout."""
+        self.rejected += 1
+        self.rejected_us = time_us
+        self.reject_reason = reason
 
     def update(self, time_us: int, value: tuple) -> None:
         if self.check_stale:
@@ -74,6 +84,8 @@ class SensorMonitor:
 
     def problem(self, now_us: int) -> str | None:
         """Why the stream is unhealthy now (None if it is healthy)."""
+        if self.rejected_us is not None and 0 <= now_us - self.rejected_us <= self.timeout_us:
+            return f"bad data ({self.reject_reason})"
         if not self.samples:
             return "never received"
         age = now_us - self.time_us

@@ -28,6 +28,7 @@ once (the ULog's logged messages).
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, field
 
 from mavlink_dialect import Codec, mavlink
@@ -39,7 +40,7 @@ from autopilot.mavlink.log_transfer import LogFolder, LogTransfer
 from autopilot.mavlink.offboard import SETPOINT_MESSAGES, parse_follow_target, parse_manual_control, parse_setpoint
 from autopilot.mavlink.signing import SigningPolicy
 from autopilot.mavlink.streams import LinkStreams, StreamService
-from autopilot.mavlink.telemetry import Telemetry
+from autopilot.mavlink.telemetry import Telemetry, saturate
 
 M = mavlink
 RETRY_WINDOW_US = 1_000_000
@@ -47,6 +48,7 @@ MAX_POLL_INTERVAL_US = 10_000  # the ground links are serviced at least every 10
 # Commands PX4 accepts when sent to every system (evaluate_target_ok): capability requests only.
 BROADCAST_COMMANDS = (M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, M.MAV_CMD_REQUEST_PROTOCOL_VERSION)
 GCS_TYPES = (M.MAV_TYPE_GCS,)
+SILENT_STREAMS = (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS)  # what is sent without sensor data
 STATUSTEXT = M.MAVLink_statustext_message
 LOG_MESSAGES = frozenset((M.MAVLINK_MSG_ID_LOG_REQUEST_LIST, M.MAVLINK_MSG_ID_LOG_REQUEST_DATA,
                           M.MAVLINK_MSG_ID_LOG_ERASE, M.MAVLINK_MSG_ID_LOG_REQUEST_END))
@@ -130,6 +132,13 @@ class GroundLinks:
         self.signing.attach(name, link.codec)
         return link
 
+    def restart_clock(self) -> None:
+        """The vehicle's clock started again (a re-initialisation): every stream is due from the
+        next poll on, and no earlier command counts as a retransmission."""
+        for link in self.links:
+            link.streams.restart()
+        self._recent = {}
+
     def poll_interval_us(self) -> int:
         """How often poll() should run: the shortest stream interval of any link, at most 10 ms."""
         return min([MAX_POLL_INTERVAL_US] + [lk.streams.shortest_interval_us() for lk in self.links])
@@ -145,7 +154,8 @@ class GroundLinks:
             try:
                 replies = self._dispatch(link, msg, now_us)
             except Exception as e:  # a malformed but CRC-valid message must not take the vehicle down
-                replies = [statustext(M.MAV_SEVERITY_ERROR, f"rejected {msg.get_type()}: {type(e).__name__}")]
+                self.v.core.incidents.contained(f"ground link {link.name} {msg.get_type()}", e, now_us)
+                replies = []
             link.outbox.extend(r for r in replies if r is not None)
 
     def _for_us(self, msg, broadcast_ok: bool = False) -> bool:
@@ -262,11 +272,29 @@ class GroundLinks:
             return Result(M.MAV_RESULT_UNSUPPORTED, f"command {cmd} not supported")
         return handler(self, Command(cmd, p, is_int, frame, extra), now_us)
 
+    def _pack(self, pack, m, now_us: int) -> bytes:
+        """One frame; a value its field cannot carry is saturated (`telemetry.saturate`) first."""
+        try:
+            return pack(m)
+        except (struct.error, OverflowError, TypeError, ValueError):
+            saturate(m)
+        try:
+            return pack(m)
+        except Exception as e:
+            self.v.core.incidents.contained(f"packing {m.get_type()}", e, now_us)
+            return b""
+
     def broadcast(self, msg) -> None:
         self._broadcast.append(msg)
 
-    def poll(self, now_us: int) -> dict[Link, bytes]:
+    def poll(self, now_us: int, silent: bool = False, heartbeat: bool = True) -> dict[Link, bytes]:
+        """Everything to send now, per link. `silent`: the sensor clock stands still (no sensor data),
+        so the streams (due on that clock) are not sent; with `heartbeat` the call carries one
+        HEARTBEAT and one SYS_STATUS per link instead (the process shell asks for that once a
+        wall-clock second while the data is lost)."""
         v = self.v
+        for severity, text in v.core.incidents.take_texts(now_us):  # bad input dropped, failures contained
+            self._broadcast.append(statustext(severity, text))
         extra = v.params_service.poll(now_us) + v.missions.poll(now_us) + self.signing.poll(now_us)
         nav = v.navigator
         reached = nav.reached
@@ -286,13 +314,17 @@ class GroundLinks:
             msgs.extend(link.logs.poll(now_us))
             msgs.extend(link.ftp.poll(now_us))
             streams = link.streams
-            for mid in streams.due(now_us):
-                if streams.intervals_us[mid] < 0:  # unlimited: each new sample once
+            for mid in streams.due(now_us) if not silent else (SILENT_STREAMS if heartbeat else ()):
+                if streams.intervals_us.get(mid, 0) < 0:  # unlimited: each new sample once
                     s = sample(mid)
                     if s is None or streams.last_sample.get(mid) is s:
                         continue
                     streams.last_sample[mid] = s
-                m = build(mid, now_us)
+                try:
+                    m = build(mid, now_us)
+                except Exception as e:  # a builder bug must not stop the link: that stream skips this turn
+                    self.v.core.incidents.contained(f"telemetry {M.mavlink_map[mid].msgname}", e, now_us)
+                    continue
                 if m is not None:
                     msgs.append(m)
             if msgs:
@@ -305,8 +337,8 @@ class GroundLinks:
                             self._text_id = self._text_id % 65535 + 1
                             frames.extend(pack(c) for c in _chunks(m, self._text_id))
                             continue
-                    frames.append(pack(m))
-                out[link] = b"".join(frames)
+                    frames.append(self._pack(pack, m, now_us))
+                out[link] = b"".join(f for f in frames if f)
         self._broadcast = []
         if self.on_statustext is not None:
             for m in texts.values():

@@ -18,6 +18,20 @@ from every message, so the core flies the quadrotor alone whatever the plant sen
 Injected failures (`autopilot.failure_injection`) act here, as in PX4's simulator module: on the
 sensor samples between decoding and the core, and on the commands between the core and
 HIL_ACTUATOR_CONTROLS. `simulator()` names the plant from what it sends (the ULog's ver_hw).
+
+This is the boundary: every sample is checked (`hil_checks`) before anything uses it, and one that
+fails is dropped, counted in `core.incidents` (reported by STATUSTEXT, SYS_STATUS and the ULog) and
+marks its sensor unhealthy. A handler that raises anyway is contained: the message is dropped and
+reported, and the step still gets its answer. Non-finite commands never leave: a rotor or servo
+channel that is not a finite number is sent as 0 (PX4 sends its disarmed value for NaN).
+
+The clock is HIL_SENSOR's time_usec and never runs backwards. A sample at or before the last one is
+answered but does not step (one stray frame, a duplicate). A clock that jumps (backwards, or more
+than `MAX_GAP_US` forwards; after a reconnection, anything but a continuation within
+`RECONNECT_GAP_US`) and then runs on from the new time for `CONFIRM_SAMPLES` samples is a new
+simulator (a restart) or a sensor-time discontinuity: `on_discontinuity(old_us, new_us)` is called
+(the vehicle re-initialises: disarmed, estimator reset) and the new time is adopted. A single
+hostile frame with a wild time_usec therefore changes nothing.
 """
 
 from __future__ import annotations
@@ -31,6 +45,7 @@ from mavlink_dialect.simframes import SimFrames
 
 from autopilot.core import FlightCore
 from autopilot.failure_injection import FailureInjector
+from autopilot.mavlink import hil_checks
 from autopilot.topics import ActuatorOutputs
 
 # The contract with the plant (tests/contract checks sitl/hil.py agrees).
@@ -50,6 +65,10 @@ _FAST_IDS = (mavlink.MAVLINK_MSG_ID_HIL_SENSOR, mavlink.MAVLINK_MSG_ID_ODOMETRY,
              mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE, mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH,
              mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS)
 _MOCAP_TYPES = (mavlink.MAV_ESTIMATOR_TYPE_MOCAP, mavlink.MAV_ESTIMATOR_TYPE_VISION, mavlink.MAV_ESTIMATOR_TYPE_VIO)
+MAX_GAP_US = 1_000_000  # a forward step larger than this within one connection is a discontinuity
+RECONNECT_GAP_US = 100_000  # after a reconnection the clock must go on within this to be the same plant
+CONFIRM_SAMPLES = 10  # samples running on from a new time before it is adopted (20 ms at 500 Hz)
+_SAFE_OUT = ActuatorOutputs(0, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0), False, False)  # rotors off, servos limp
 
 
 @dataclass
@@ -63,14 +82,18 @@ class SimLinkStats:
     ignored: int = 0
     nonprimary_imu: int = 0
     out_of_order: int = 0
+    rejected: int = 0  # samples dropped at the boundary
+    discontinuities: int = 0
 
 
 class SimLink:
     def __init__(self, core: FlightCore, system_id: int = 1, component_id: int = 1,
                  on_step: Callable[[int, ActuatorOutputs], None] | None = None,
                  before_step: Callable[[int], None] | None = None, on_gps=None, joints: bool = True,
-                 failures: FailureInjector | None = None, simulated: bool = True, defer_on_step: bool = False):
+                 failures: FailureInjector | None = None, simulated: bool = True, defer_on_step: bool = False,
+                 last_time_us: int | None = None, on_discontinuity: Callable[[int, int], None] | None = None):
         self.core = core
+        self.incidents = core.incidents
         self.joints = joints
         self.failures = failures if failures is not None else FailureInjector(core.params)
         self.simulated = simulated  # False: a --sensors link (hardware), named so in simulator()
@@ -94,9 +117,13 @@ class SimLink:
         self.before_step = before_step  # before each core step: (time_us), e.g. a target timeline
         self.on_gps = on_gps  # every HIL_GPS fix: (lat, lon, alt, vel_ned, eph_m, epv_m, fix_type, satellites)
         self.stats = SimLinkStats()
-        self.time_us: int | None = None
+        # The clock: the last stepped sample time (from the previous connection, if there was one).
+        self.time_us: int | None = last_time_us
+        self._reconnected = last_time_us is not None
+        self._candidate: tuple[int, int] | None = None  # (latest time, samples) of a new time base
+        self.on_discontinuity = on_discontinuity
         self._truth_precise = False
-        self._last_out = ActuatorOutputs(0, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0), False, False)
+        self._last_out = _SAFE_OUT
         self._pending: list[bytes] = []
         self.last_controls: list[float] = [0.0] * 16  # the last HIL_ACTUATOR_CONTROLS.controls sent
         self.peer: tuple[int, int] | None = None  # the plant's (sysid, compid)
@@ -154,10 +181,22 @@ class SimLink:
         out = self._pending
         self._pending = []
         for msg in self.frames.parse(data):
-            reply = self._dispatch(msg)
+            try:
+                reply = self._dispatch(msg)
+            except Exception as e:  # a bug reached by some input: contained, reported, the message dropped
+                self.incidents.contained(f"sim link {msg.get_type()}", e, self.time_us or 0)
+                reply = self._actuators(int(self.time_us or 0), self._last_out) \
+                    if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_HIL_SENSOR else None
             if reply is not None:
                 out.append(reply)
         return b"".join(out)
+
+    def _reject(self, kind: str, reason: str, monitor=None) -> None:
+        t = self.time_us or 0
+        self.stats.rejected += 1
+        self.incidents.reject(kind, reason, t)
+        if monitor is not None:
+            monitor.reject(t, reason)
 
     def _dispatch(self, msg) -> bytes | None:
         mid = msg.get_msgId()
@@ -167,7 +206,12 @@ class SimLink:
         if mid == mavlink.MAVLINK_MSG_ID_HIL_SENSOR:
             return self._hil_sensor(msg)
         t = self.time_us if self.time_us is not None else 0
+        sens = core.sensors
         if mid == mavlink.MAVLINK_MSG_ID_HIL_GPS:
+            bad = hil_checks.bad_gps(msg)
+            if bad:
+                self._reject("HIL_GPS", bad, sens.gps)
+                return None
             fix = self.failures.gps(t, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
                                     (msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01))
             if fix is None:
@@ -181,15 +225,27 @@ class SimLink:
         elif mid == mavlink.MAVLINK_MSG_ID_ODOMETRY:
             if msg.estimator_type in _MOCAP_TYPES and msg.frame_id in (mavlink.MAV_FRAME_LOCAL_NED,
                                                                        mavlink.MAV_FRAME_LOCAL_FRD):
+                bad = hil_checks.bad_odometry(msg)
+                if bad:
+                    self._reject("ODOMETRY", bad, sens.mocap)
+                    return None
                 self.stats.mocap += 1
                 self.failures.mocap(core, t, (msg.x, msg.y, msg.z), tuple(msg.q))
         elif mid == mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE:
             self._dialect_seen = True
             if not self.want_truth and msg.joint_count >= 2:
+                bad = hil_checks.bad_joints(msg.position[:2], msg.velocity[:2])
+                if bad:
+                    self._reject("ARM_JOINT_STATE", bad, sens.joints)
+                    return None
                 self.stats.joints += 1
                 core.on_joints(t, tuple(msg.position[:2]), tuple(msg.velocity[:2]))
         elif mid == mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH:
             self._dialect_seen = True
+            bad = hil_checks.bad_ground_truth(msg)
+            if bad:
+                self._reject("SIM_GROUND_TRUTH", bad)
+                return None
             self.stats.truth += 1
             if not self._truth_precise:
                 self._truth_precise = True
@@ -197,10 +253,18 @@ class SimLink:
             core.on_truth(t, tuple(msg.position), tuple(msg.velocity), tuple(msg.acceleration), tuple(msg.q),
                           tuple(msg.angular_velocity))
             jq, jv = msg.joint_position, msg.joint_velocity
-            if self.want_truth and self.joints and math.isfinite(jq[0]) and math.isfinite(jq[1]):
-                core.on_joints(t, (jq[0], jq[1]), (jv[0], jv[1]))
+            if self.want_truth and self.joints and math.isfinite(jq[0]) and math.isfinite(jq[1]):  # NaN: no arm
+                bad = hil_checks.bad_joints(jq[:2], jv[:2])
+                if bad:
+                    self._reject("SIM_GROUND_TRUTH", bad, sens.joints)
+                else:
+                    core.on_joints(t, (jq[0], jq[1]), (jv[0], jv[1]))
         elif mid == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
             if not self._truth_precise:
+                bad = hil_checks.bad_hil_state_quaternion(msg)
+                if bad:
+                    self._reject("HIL_STATE_QUATERNION", bad)
+                    return None
                 self._coarse_truth(t, msg)
         else:
             self.stats.ignored += 1
@@ -219,24 +283,71 @@ class SimLink:
         self.core.on_truth(t, (n, e, d), (msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01), (0.0, 0.0, 0.0),
                            tuple(msg.attitude_quaternion), (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
 
+    def _clock(self, t: int) -> str:
+        """What sample time `t` is: "step" (the clock goes on), "answer" (answer, do not step) or
+        "restart" (a new time base, confirmed)."""
+        last = self.time_us
+        if last is None:
+            return "step"
+        gap = RECONNECT_GAP_US if self._reconnected else MAX_GAP_US
+        if last < t <= last + gap:
+            self._candidate = None
+            self._reconnected = False
+            return "step"
+        cand = self._candidate
+        if cand is not None and cand[0] < t <= cand[0] + MAX_GAP_US:
+            n = cand[1] + 1
+            if n >= CONFIRM_SAMPLES:
+                self._candidate = None
+                self._reconnected = False
+                return "restart"
+            self._candidate = (t, n)
+        else:
+            self._candidate = (t, 1)
+            self.stats.out_of_order += 1
+        return "answer"
+
     def _hil_sensor(self, msg) -> bytes | None:
         if msg.id != 0:
             self.stats.nonprimary_imu += 1
             return None
         t = int(msg.time_usec)
-        if self.time_us is not None and t <= self.time_us:
-            self.stats.out_of_order += 1  # the clock never runs backwards; answer, but do not step
-            return self._actuators(t, self._last_out)
+        if t <= 0 or t >= 1 << 62:
+            self._reject("HIL_SENSOR", f"time_usec {t} not a valid time")
+            return self._actuators(max(t, 0), self._last_out)
+        clock = self._clock(t)
+        if clock == "answer":  # a duplicate keeps the last commands; anything else gets the safe ones
+            return self._actuators(t, self._last_out if t == self.time_us else _SAFE_OUT)
+        if clock == "restart":
+            old = self.time_us
+            self.stats.discontinuities += 1
+            self.time_us = t
+            if self.on_discontinuity is not None:
+                self.on_discontinuity(old, t)
+            self._last_out = _SAFE_OUT
         self.time_us = t
         core = self.core
+        sens = core.sensors
         f = msg.fields_updated
         failures = self.failures
         if f & (GROUP_ACCEL | GROUP_GYRO) == GROUP_ACCEL | GROUP_GYRO:
-            failures.imu(core, t, (msg.xacc, msg.yacc, msg.zacc), (msg.xgyro, msg.ygyro, msg.zgyro))
+            bad = hil_checks.bad_imu(msg)
+            if bad:
+                self._reject("HIL_SENSOR", bad, sens.imu)
+            else:
+                failures.imu(core, t, (msg.xacc, msg.yacc, msg.zacc), (msg.xgyro, msg.ygyro, msg.zgyro))
         if f & GROUP_MAG == GROUP_MAG:
-            failures.mag(core, t, (msg.xmag, msg.ymag, msg.zmag))
+            bad = hil_checks.bad_mag(msg)
+            if bad:
+                self._reject("HIL_SENSOR", bad, sens.mag)
+            else:
+                failures.mag(core, t, (msg.xmag, msg.ymag, msg.zmag))
         if f & GROUP_BARO == GROUP_BARO:
-            failures.baro(core, t, msg.abs_pressure, msg.temperature)
+            bad = hil_checks.bad_baro(msg)
+            if bad:
+                self._reject("HIL_SENSOR", bad, sens.baro)
+            else:
+                failures.baro(core, t, msg.abs_pressure, msg.temperature)
         self.stats.sensor_samples += 1
         if self.before_step is not None:
             self.before_step(t)
@@ -253,9 +364,9 @@ class SimLink:
         controls = [0.0] * 16
         rotor_cmd, joint_tau = self.failures.outputs(t, out.rotor_cmd, out.joint_tau_nm)
         for ch, u in zip(ROTOR_CHANNELS, rotor_cmd):
-            controls[ch] = u
+            controls[ch] = u if math.isfinite(u) else 0.0
         for ch, tau in zip(JOINT_CHANNELS, joint_tau):
-            controls[ch] = max(-1.0, min(1.0, tau / self.tau_max_nm))
+            controls[ch] = max(-1.0, min(1.0, tau / self.tau_max_nm)) if math.isfinite(tau) else 0.0
         self.last_controls = controls
         self.stats.actuator_replies += 1
         return self._pack_actuators(time_usec=t, controls=controls,

@@ -151,6 +151,12 @@ class LinkStreams:
         self.next_due_us.pop(msg_id, None)
         self._heap = None
 
+    def restart(self) -> None:
+        """The vehicle's clock started again: every stream is due at the next poll."""
+        self.next_due_us.clear()
+        self.last_sample.clear()
+        self._heap = None
+
     def interval(self, msg_id: int) -> int:
         """MESSAGE_INTERVAL.interval_us: the interval, -1 stopped (PX4 reports 0 for unknown ids)."""
         iv = self.intervals_us.get(msg_id)

@@ -10,6 +10,12 @@ is present once its samples have arrived, healthy while they keep coming and pas
 ESTIMATOR_STATUS carries the estimator's own flags, accuracies (from its covariance) and test
 ratios (from its innovations). ATTITUDE is sent as soon as the attitude is aligned, also before
 there is any position estimate.
+
+Integer fields are filled by saturating conversions (`i16`, `i32`, `u16`, ...): a value beyond the
+field's range is sent as the range's end, and a value that is not a number as MAVLink's "unknown"
+value where the message defines one (UINT16_MAX for a heading, a course, eph / epv or a ground
+speed), else 0. A float beyond float32 is sent as +-Inf (`saturate`, for any message, before it is
+packed). So a diverged or hostile state is reported as the extreme it is and never stops a link.
 """
 
 from __future__ import annotations
@@ -45,6 +51,78 @@ PREARM_CHECK = M.MAV_SYS_STATUS_PREARM_CHECK
 HIGHRES_ACCEL_GYRO, HIGHRES_MAG, HIGHRES_BARO = 0x3F, 0x1C0, 0x1A00
 
 _NAN3 = [math.nan] * 3
+INT_RANGES = {
+    "int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-32768, 32767), "uint16_t": (0, 65535),
+    "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1), "int64_t": (-2**63, 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1), "uint8_t_mavlink_version": (0, 255),
+}
+FLT_MAX = 3.4028234663852886e38
+UINT16_UNKNOWN = 65535
+
+
+def sat_int(x: float, lo: int, hi: int, unknown: int = 0) -> int:
+    """x rounded and clamped into [lo, hi]; `unknown` when x is not a number."""
+    if x != x:
+        return unknown
+    if x >= hi:
+        return hi
+    if x <= lo:
+        return lo
+    return int(round(x))
+
+
+def i16(x: float, unknown: int = 0) -> int:
+    return sat_int(x, -32768, 32767, unknown)
+
+
+def i32(x: float, unknown: int = 0) -> int:
+    return sat_int(x, -2**31, 2**31 - 1, unknown)
+
+
+def u16(x: float, unknown: int = UINT16_UNKNOWN) -> int:
+    return sat_int(x, 0, 65535, unknown)
+
+
+def accuracy_u16(x: float, scale: float = 100.0) -> int:
+    """An accuracy (eph, epv: >= 0) in 1/scale units; UINT16_MAX when unknown (not a number, negative)."""
+    return u16(x * scale) if x >= 0.0 else UINT16_UNKNOWN
+
+
+def angle_cdeg(rad: float) -> int:
+    """A heading or course in centidegrees 0..35999; UINT16_MAX when it is not known."""
+    if not math.isfinite(rad):
+        return UINT16_UNKNOWN
+    return int(round(math.degrees(rad) * 100)) % 36000
+
+
+def saturate(msg) -> None:
+    """Clamp every field of `msg` into what its wire type can carry (in place): integers to their
+    range (not a number: 0), finite floats beyond float32 to +-Inf."""
+    lengths = dict(zip(msg.ordered_fieldnames, msg.array_lengths))
+    for name, ftype in zip(msg.fieldnames, msg.fieldtypes):
+        if ftype == "char":
+            continue
+        v = getattr(msg, name)
+        if lengths.get(name):
+            setattr(msg, name, [_saturate_value(x, ftype) for x in v])
+        else:
+            setattr(msg, name, _saturate_value(v, ftype))
+
+
+def _saturate_value(x, ftype: str):
+    if ftype in ("float", "double"):
+        try:
+            x = float(x)
+        except (TypeError, ValueError):
+            return math.nan
+        if ftype == "float" and math.isfinite(x) and abs(x) > FLT_MAX:
+            return math.copysign(math.inf, x)
+        return x
+    lo, hi = INT_RANGES[ftype]
+    try:
+        return sat_int(float(x), lo, hi) if not isinstance(x, int) else min(hi, max(lo, x))
+    except (TypeError, ValueError):
+        return 0
 
 
 @dataclass
@@ -130,11 +208,13 @@ class Telemetry:
         v = self.v
         core = v.core
         sens = core.sensors
+        incidents = core.incidents
         health = core.estimator_health(now_us)
         present = enabled = CONTROL_BITS | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS \
             | S.MAV_SYS_STATUS_SENSOR_BATTERY | PREARM_CHECK
         healthy = CONTROL_BITS | S.MAV_SYS_STATUS_SENSOR_BATTERY
-        if health.attitude_valid:
+        fresh = core.link_lost is None  # without sensor data no sensor (nor the estimate) is healthy
+        if health.attitude_valid and fresh:
             healthy |= S.MAV_SYS_STATUS_AHRS
         failures = getattr(v, "failures", None)
         if failures is None or not any(failures.failed("motor", i) for i in (1, 2, 3, 4)):
@@ -144,20 +224,20 @@ class Telemetry:
             if mon.present:
                 present |= bits
                 enabled |= bits
-                if mon.healthy(now_us):
+                if fresh and mon.healthy(now_us):
                     healthy |= bits
         gps = S.MAV_SYS_STATUS_SENSOR_GPS
         if v.last_gps is not None:  # a receiver is there (any fix); healthy with a fresh, good 3D fix
             present |= gps
             enabled |= gps
-            if v.gps_ok and sens.gps.healthy(now_us):
+            if fresh and v.gps_ok and sens.gps.healthy(now_us):
                 healthy |= gps
         vision = S.MAV_SYS_STATUS_SENSOR_VISION_POSITION
         if sens.mocap.present:
             present |= vision
             if health.aid == "mocap":
                 enabled |= vision
-                if sens.mocap.healthy(now_us) and health.fusing("ev_pos", now_us):
+                if fresh and sens.mocap.healthy(now_us) and health.fusing("ev_pos", now_us):
                     healthy |= vision
         fence = S.MAV_SYS_STATUS_GEOFENCE
         if v.params["GF_MAX_HOR_DIST"] > 0 or v.params["GF_MAX_VER_DIST"] > 0:
@@ -171,9 +251,12 @@ class Telemetry:
         bat = v.battery(now_us)
         return M.MAVLink_sys_status_message(
             onboard_control_sensors_present=present, onboard_control_sensors_enabled=enabled,
-            onboard_control_sensors_health=healthy & enabled, load=int(min(1000, v.load_permille)),
-            voltage_battery=int(bat[0] * 1000), current_battery=int(bat[1] * 100), battery_remaining=int(bat[2]),
-            drop_rate_comm=0, errors_comm=0, errors_count1=0, errors_count2=0, errors_count3=0, errors_count4=0)
+            onboard_control_sensors_health=healthy & enabled, load=sat_int(min(1000, v.load_permille), 0, 1000),
+            voltage_battery=u16(bat[0] * 1000), current_battery=i16(bat[1] * 100, -1),
+            battery_remaining=sat_int(bat[2], -1, 100, -1), drop_rate_comm=0,
+            errors_comm=u16(sum(lk.codec.bad_frames for lk in getattr(v.ground, "links", ())), 0),
+            errors_count1=u16(incidents.rejected_total, 0), errors_count2=u16(incidents.contained_count, 0),
+            errors_count3=0, errors_count4=0)
 
     def extended_sys_state(self, now_us: int):
         return M.MAVLink_extended_sys_state_message(vtol_state=M.MAV_VTOL_STATE_UNDEFINED,
@@ -181,11 +264,11 @@ class Telemetry:
 
     def battery_status(self, now_us: int):
         volt, amp, pct = self.v.battery(now_us)
-        cell = int(volt / 4 * 1000)
+        cell = u16(volt / 4 * 1000)
         return M.MAVLink_battery_status_message(
             id=0, battery_function=M.MAV_BATTERY_FUNCTION_ALL, type=M.MAV_BATTERY_TYPE_LIPO, temperature=32767,
-            voltages=[cell] * 4 + [65535] * 6, current_battery=int(amp * 100), current_consumed=-1,
-            energy_consumed=-1, battery_remaining=int(pct), time_remaining=0,
+            voltages=[cell] * 4 + [65535] * 6, current_battery=i16(amp * 100, -1), current_consumed=-1,
+            energy_consumed=-1, battery_remaining=sat_int(pct, -1, 100, -1), time_remaining=0,
             charge_state=M.MAV_BATTERY_CHARGE_STATE_OK)
 
     def estimator_status(self, now_us: int):
@@ -256,13 +339,15 @@ class Telemetry:
         if st is None or origin is None:
             return None
         p, v = st.pos_ned_m, st.vel_ned_m_s
+        if not all(math.isfinite(x) for x in p):
+            return None  # no position to report
         lat, lon, alt = origin.to_global(*p)
         home = self.v.commander.home or p
-        hdg = int(round(math.degrees(st.yaw_rad) * 100)) % 36000
         return M.MAVLink_global_position_int_message(
-            time_boot_ms=self._ms(now_us), lat=int(round(lat * 1e7)), lon=int(round(lon * 1e7)),
-            alt=int(round(alt * 1000)), relative_alt=int(round((home[2] - p[2]) * 1000)),
-            vx=int(round(v[0] * 100)), vy=int(round(v[1] * 100)), vz=int(round(v[2] * 100)), hdg=hdg)
+            time_boot_ms=self._ms(now_us), lat=sat_int(lat * 1e7, -900_000_000, 900_000_000),
+            lon=sat_int(lon * 1e7, -1_800_000_000, 1_800_000_000), alt=i32(alt * 1000),
+            relative_alt=i32((home[2] - p[2]) * 1000), vx=i16(v[0] * 100), vy=i16(v[1] * 100), vz=i16(v[2] * 100),
+            hdg=angle_cdeg(st.yaw_rad))
 
     def gps_raw_int(self, now_us: int):
         g: GpsFix | None = self.v.last_gps
@@ -272,9 +357,9 @@ class Telemetry:
         vn, ve, _ = g.vel_ned_m_s
         speed = math.hypot(vn, ve)
         return M.MAVLink_gps_raw_int_message(
-            time_usec=now_us, fix_type=g.fix_type, lat=int(round(g.lat_deg * 1e7)), lon=int(round(g.lon_deg * 1e7)),
-            alt=int(round(g.alt_m * 1000)), eph=int(round(g.eph_m * 100)), epv=int(round(g.epv_m * 100)),
-            vel=int(round(speed * 100)), cog=int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000,
+            time_usec=now_us, fix_type=sat_int(g.fix_type, 0, 255), lat=i32(g.lat_deg * 1e7), lon=i32(g.lon_deg * 1e7),
+            alt=i32(g.alt_m * 1000), eph=accuracy_u16(g.eph_m), epv=accuracy_u16(g.epv_m), vel=u16(speed * 100),
+            cog=angle_cdeg(math.atan2(ve, vn)) if 0.0 < speed < math.inf else UINT16_UNKNOWN,
             satellites_visible=g.satellites)
 
     def home_position(self, now_us: int):
@@ -284,7 +369,7 @@ class Telemetry:
         h = c.home
         lat, lon, alt = c.origin.to_global(*h)
         return M.MAVLink_home_position_message(
-            latitude=int(round(lat * 1e7)), longitude=int(round(lon * 1e7)), altitude=int(round(alt * 1000)),
+            latitude=i32(lat * 1e7), longitude=i32(lon * 1e7), altitude=i32(alt * 1000),
             x=h[0], y=h[1], z=h[2], q=[1.0, 0.0, 0.0, 0.0], approach_x=0.0, approach_y=0.0, approach_z=0.0,
             time_usec=now_us)
 
@@ -307,10 +392,12 @@ class Telemetry:
             return None
         v = st.vel_ned_m_s
         sp = self.v.core.bus.attitude_sp
-        throttle = 0 if sp is None or not c.armed else int(min(100, sp.thrust_n / (4 * self.v.params["CA_ROT_TMAX_N"]) * 100))
+        throttle = 0 if sp is None or not c.armed else \
+            sat_int(sp.thrust_n / (4 * self.v.params["CA_ROT_TMAX_N"]) * 100, 0, 100)
         amsl = c.origin.alt_m - st.pos_ned_m[2] if c.origin is not None else -st.pos_ned_m[2]
         return M.MAVLink_vfr_hud_message(airspeed=math.hypot(v[0], v[1]), groundspeed=math.hypot(v[0], v[1]),
-                                         heading=int(round(math.degrees(st.yaw_rad))) % 360, throttle=throttle,
+                                         heading=angle_cdeg(st.yaw_rad) // 100 if math.isfinite(st.yaw_rad) else 0,
+                                         throttle=throttle,
                                          alt=amsl, climb=-v[2])
 
     def mission_current(self, now_us: int):
@@ -339,7 +426,7 @@ class Telemetry:
         return M.MAVLink_highres_imu_message(
             time_usec=imu.time_us, xacc=acc[0], yacc=acc[1], zacc=acc[2], xgyro=gyr[0], ygyro=gyr[1], zgyro=gyr[2],
             xmag=m[0], ymag=m[1], zmag=m[2], abs_pressure=p, diff_pressure=0.0,
-            pressure_alt=baro_altitude_m(p) if math.isfinite(p) else math.nan,
+            pressure_alt=baro_altitude_m(p) if math.isfinite(p) and p > 0 else math.nan,
             temperature=temp if math.isfinite(temp) else 0.0, fields_updated=fields, id=0)
 
     def scaled_pressure(self, now_us: int):
@@ -349,7 +436,7 @@ class Telemetry:
         p, temp = baro.value
         return M.MAVLink_scaled_pressure_message(
             time_boot_ms=self._ms(now_us), press_abs=p, press_diff=0.0,
-            temperature=int(round(temp * 100)) if math.isfinite(temp) else 0, temperature_press_diff=0)
+            temperature=i16(temp * 100), temperature_press_diff=0)
 
     def odometry(self, now_us: int):
         """The estimate as PX4 streams it: position NED, velocity in body FRD, covariance diagonals."""
@@ -404,7 +491,7 @@ class Telemetry:
         vel = ref.vel_ned_m_s
         return M.MAVLink_position_target_global_int_message(
             time_boot_ms=self._ms(now_us), coordinate_frame=M.MAV_FRAME_GLOBAL_INT, type_mask=self.POSITION_TARGET_MASK,
-            lat_int=int(round(lat * 1e7)), lon_int=int(round(lon * 1e7)), alt=alt, vx=vel[0], vy=vel[1], vz=vel[2],
+            lat_int=i32(lat * 1e7), lon_int=i32(lon * 1e7), alt=alt, vx=vel[0], vy=vel[1], vz=vel[2],
             afx=math.nan, afy=math.nan, afz=math.nan, yaw=ref.yaw_rad, yaw_rate=math.nan)
 
     def servo_output_raw(self, now_us: int):
@@ -416,8 +503,8 @@ class Telemetry:
             return None
         t, rotor, tau = sent
         tau_max = self.v.params["AM_TAU_MAX_NM"]
-        pwm = [int(round(1000 + 1000 * min(1.0, max(0.0, u)))) for u in rotor]
-        pwm += [int(round(1500 + 500 * min(1.0, max(-1.0, x / tau_max)))) for x in tau]
+        pwm = [sat_int(1000 + 1000 * u, 1000, 2000, 1000) for u in rotor]  # not a number: the disarmed value
+        pwm += [sat_int(1500 + 500 * x / tau_max, 1000, 2000, 1500) for x in tau]
         pwm += [0] * (16 - len(pwm))
         return M.MAVLink_servo_output_raw_message(t & 0xFFFFFFFF, 0, *pwm)
 
@@ -425,9 +512,8 @@ class Telemetry:
         o = self.v.commander.origin
         if o is None:
             return None
-        return M.MAVLink_gps_global_origin_message(latitude=int(round(o.lat_deg * 1e7)),
-                                                   longitude=int(round(o.lon_deg * 1e7)),
-                                                   altitude=int(round(o.alt_m * 1000)), time_usec=now_us)
+        return M.MAVLink_gps_global_origin_message(latitude=i32(o.lat_deg * 1e7), longitude=i32(o.lon_deg * 1e7),
+                                                   altitude=i32(o.alt_m * 1000), time_usec=now_us)
 
     def timesync(self, now_us: int):
         """A TIMESYNC request (tc1 = 0) in ns of the vehicle clock; the peer answers it."""

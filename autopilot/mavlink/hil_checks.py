@@ -1,0 +1,110 @@
+"""Boundary checks of the simulator link's samples: what a sensor can physically report.
+
+Each check takes the decoded message and returns None when the values are usable, else the reason
+(a short text naming the field and what is wrong with it). The sim link drops what fails, counts
+it (`autopilot.incidents`) and marks the sensor unhealthy; nothing that fails here reaches the
+estimator. The limits are the widest full-scale ranges of the sensors PX4 supports, so a real
+reading is never refused and a value no sensor can produce always is:
+
+| value | limit | why |
+|---|---|---|
+| accelerometer | +-32 g per axis | ICM-20649, the widest-range IMU PX4 drives (most are 16 g) |
+| gyroscope | +-4000 deg/s per axis | ICM-20649 |
+| magnetometer | +-16 gauss per axis | LIS3MDL / IST8310 full scale (the earth's field is 0.25-0.65) |
+| barometer | 10..1200 hPa, -60..100 degC | MS5611 range (about 31 km above to 1.6 km below sea level) |
+| GPS | lat +-90, lon +-180 deg, -1 km..50 km AMSL | the earth and PX4's GPS drivers |
+| motion capture | +-10 km per axis, unit quaternion (norm 0.9..1.1) | any lab or outdoor VIO frame |
+| joint encoders | +-pi rad (absolute encoder), +-100 rad/s | the arm's servos turn far below that |
+| ground truth | finite, +-1000 km, unit quaternion | simulation only |
+
+Non-finite values (NaN, Inf) fail everywhere, except where MAVLink defines NaN as "not sent"
+(ODOMETRY velocities, the unused joint slots, HIL_SENSOR fields of a group that is not updated).
+"""
+
+from __future__ import annotations
+
+import math
+
+G_M_S2 = 9.80665
+ACCEL_MAX_M_S2 = 32 * G_M_S2
+GYRO_MAX_RAD_S = math.radians(4000.0)
+MAG_MAX_GAUSS = 16.0
+PRESSURE_HPA = (10.0, 1200.0)
+TEMPERATURE_DEGC = (-60.0, 100.0)
+GPS_ALT_M = (-1000.0, 50_000.0)
+MOCAP_POS_MAX_M = 10_000.0
+QUAT_NORM = (0.9, 1.1)
+JOINT_Q_MAX_RAD = math.pi
+JOINT_QDOT_MAX_RAD_S = 100.0
+TRUTH_POS_MAX_M = 1_000_000.0
+
+
+def _bad_vector(name: str, values, limit: float) -> str | None:
+    for v in values:
+        if not math.isfinite(v):
+            return f"{name} not finite"
+        if abs(v) > limit:
+            return f"{name} {v:.6g} beyond +-{limit:.6g}"
+    return None
+
+
+def _bad_range(name: str, v: float, lo: float, hi: float) -> str | None:
+    if not math.isfinite(v):
+        return f"{name} not finite"
+    if not lo <= v <= hi:
+        return f"{name} {v:.6g} outside {lo:g}..{hi:g}"
+    return None
+
+
+def bad_quaternion(name: str, q) -> str | None:
+    if not all(math.isfinite(x) for x in q):
+        return f"{name} not finite"
+    n = math.sqrt(sum(x * x for x in q))
+    if not QUAT_NORM[0] <= n <= QUAT_NORM[1]:
+        return f"{name} norm {n:.6g} is not 1"
+    return None
+
+
+def bad_imu(m) -> str | None:
+    return (_bad_vector("accel", (m.xacc, m.yacc, m.zacc), ACCEL_MAX_M_S2)
+            or _bad_vector("gyro", (m.xgyro, m.ygyro, m.zgyro), GYRO_MAX_RAD_S))
+
+
+def bad_mag(m) -> str | None:
+    return _bad_vector("mag", (m.xmag, m.ymag, m.zmag), MAG_MAX_GAUSS)
+
+
+def bad_baro(m) -> str | None:
+    return (_bad_range("abs_pressure", m.abs_pressure, *PRESSURE_HPA)
+            or _bad_range("temperature", m.temperature, *TEMPERATURE_DEGC))
+
+
+def bad_gps(m) -> str | None:
+    """HIL_GPS: degE7, mm and cm/s integers (so always finite); lat/lon/alt must be on the earth."""
+    if not -900_000_000 <= m.lat <= 900_000_000:
+        return f"lat {m.lat * 1e-7:.7g} outside +-90 deg"
+    if not -1_800_000_000 <= m.lon <= 1_800_000_000:
+        return f"lon {m.lon * 1e-7:.7g} outside +-180 deg"
+    return _bad_range("alt", m.alt * 1e-3, *GPS_ALT_M)
+
+
+def bad_odometry(m) -> str | None:
+    return _bad_vector("position", (m.x, m.y, m.z), MOCAP_POS_MAX_M) or bad_quaternion("q", m.q)
+
+
+def bad_joints(position, velocity) -> str | None:
+    return (_bad_vector("joint position", position, JOINT_Q_MAX_RAD)
+            or _bad_vector("joint velocity", velocity, JOINT_QDOT_MAX_RAD_S))
+
+
+def bad_ground_truth(m) -> str | None:
+    return (_bad_vector("position", m.position, TRUTH_POS_MAX_M)
+            or _bad_vector("velocity", m.velocity, 1e4) or _bad_vector("acceleration", m.acceleration, 1e5)
+            or bad_quaternion("q", m.q) or _bad_vector("angular velocity", m.angular_velocity, 1e3))
+
+
+def bad_hil_state_quaternion(m) -> str | None:
+    if not (-900_000_000 <= m.lat <= 900_000_000 and -1_800_000_000 <= m.lon <= 1_800_000_000):
+        return "lat/lon outside the earth"
+    return (bad_quaternion("attitude_quaternion", m.attitude_quaternion)
+            or _bad_vector("angular velocity", (m.rollspeed, m.pitchspeed, m.yawspeed), 1e3))
