@@ -7,7 +7,11 @@
                   [--bind [LINK=]HOST ...] [--role onboard|fc] [--ground-links api,gcs,onboard]
 
 It connects to the simulator as PX4 does (retrying, saying that it waits), takes its clock from
-HIL_SENSOR time and answers each sample with one HIL_ACTUATOR_CONTROLS. `--sensors` is the same
+HIL_SENSOR time and answers each sample with one HIL_ACTUATOR_CONTROLS. When the sensor data stops
+(the simulator stalls for `SENSOR_SILENCE_S` of wall time, or disconnects) the ground links go on
+on the wall clock: a HEARTBEAT with MAV_STATE_CRITICAL and a SYS_STATUS every second, a CRITICAL
+STATUSTEXT saying why, commands answered (arming refused); it reconnects, and a simulator that comes
+back on another clock (a restart) re-initialises the vehicle (`Vehicle.reinitialize`). `--sensors` is the same
 protocol from a non-simulated source (hardware-in-the-loop rigs, sensor boards): then the
 simulation-only options (`--state truth`, `--scenario`, which starts armed in the air) are refused.
 
@@ -31,6 +35,7 @@ import signal
 import socket
 import sys
 import time
+import traceback
 from pathlib import Path
 from typing import Annotated
 
@@ -51,6 +56,8 @@ from clitools import fail, parse_param_sets, run_app
 from mavlink_dialect.lockstep import WAIT_POLICIES, WaitPolicy
 
 SIM_BASE_PORT = 4560
+SENSOR_SILENCE_S = 0.3  # wall time without a sensor sample before the data counts as lost
+SILENT_HEARTBEAT_S = 1.0  # PX4's heartbeat interval, kept on the wall clock while the data is lost
 AIDS = {"mocap": 0, "gps": 1}
 
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
@@ -313,6 +320,8 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
         log(f"parameters: {w}")
     vehicle.scale_failsafe_timeouts(speed_factor)
     core = vehicle.core
+    core.incidents.on_contained = lambda where, e: log(f"contained an exception in {where} (the message was "
+                                                       f"dropped):\n{traceback.format_exc()}")
     if start_in_air:
         vehicle.commander.arm_in_air()
     recorder = Recorder(record, core)
@@ -360,7 +369,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
 
     next_ground_us = [0]
 
-    def service_ground(now_us: int) -> None:
+    def service_ground(now_us: int, silent: bool = False, heartbeat: bool = True) -> None:
         for link, sock, remote in links:
             while True:
                 try:
@@ -371,7 +380,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
                     break
                 vehicle.ground.receive(link, data, now_us)
         signing.set_unix_time(time.time())
-        for link, data in vehicle.ground.poll(now_us).items():
+        for link, data in vehicle.ground.poll(now_us, silent, heartbeat).items():
             for lk, sock, remote in links:
                 if lk is link:
                     for dgram in datagrams(data):
@@ -379,15 +388,40 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
                             sock.sendto(dgram, remote)
                         except OSError:
                             pass  # nobody listening on the remote port: UDP drops it, as PX4's does
+        if silent:
+            return
         # Every 10 ms, or at the shortest stream interval (a 200 Hz HIGHRES_IMU), keeping the phase.
         period = vehicle.ground.poll_interval_us()
         nxt = next_ground_us[0] + period
         next_ground_us[0] = nxt if nxt > now_us else now_us + period
 
     link = None
+    source = "simulator" if simulated else "sensor link"
+    watch = {"sample_wall": 0.0, "heartbeat_wall": 0.0, "time_us": None}
+
+    def no_data(why: str | None = None) -> None:
+        """No sensor sample now: after SENSOR_SILENCE_S (or at once with `why`) the data is lost and
+        the ground links run on the wall clock; before that they are serviced as usual."""
+        t = link.time_us if link is not None else None
+        if t is None:
+            return  # never had data: nothing to report yet (PX4 waits for its simulator too)
+        wall = time.monotonic()
+        if core.link_lost is None and (why is not None or wall - watch["sample_wall"] > SENSOR_SILENCE_S):
+            vehicle.sensor_link_lost(t, why or f"no data from the {source} for {wall - watch['sample_wall']:.1f} s")
+            watch["heartbeat_wall"] = 0.0
+        if not links:
+            return
+        if core.link_lost is None:
+            service_ground(t)
+            return
+        beat = wall >= watch["heartbeat_wall"]  # requests are answered at every call, the heartbeat once a second
+        if beat:
+            watch["heartbeat_wall"] = wall + SILENT_HEARTBEAT_S
+        service_ground(t, silent=True, heartbeat=beat)
+
     try:
         while not stop["flag"]:
-            ep = open_endpoint(uri, on_wait=log, should_stop=lambda: stop["flag"])
+            ep = open_endpoint(uri, on_wait=log, should_stop=lambda: stop["flag"], on_idle=no_data)
             if ep is None:
                 break
             log(f"simulator connected on {uri}")
@@ -395,18 +429,20 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
                 ep.wait = WaitPolicy(lockstep_wait, spin_us * 1e-6)
             link = SimLink(core, system_id=instance + 1, component_id=1, on_step=on_step, before_step=before_step,
                            on_gps=vehicle.on_gps, joints=vehicle.ee_services, failures=vehicle.failures,
-                           simulated=simulated, defer_on_step=True)
+                           simulated=simulated, defer_on_step=True,
+                           last_time_us=link.time_us if link is not None else None,
+                           on_discontinuity=vehicle.reinitialize)
             link_box[:] = [link]
             ep.send(link.connected())
             done = False
             while not stop["flag"]:
-                data = ep.recv(0.5)
+                data = ep.recv(0.1)
                 if data is None:
-                    if links and link.time_us is not None:
-                        service_ground(link.time_us)
+                    no_data()
                     continue
                 if data == b"":
                     break
+                before = link.time_us
                 out = link.receive(data)
                 if out:
                     try:
@@ -415,6 +451,12 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
                         break
                 link.run_deferred()  # record after the reply is on its way: off the lockstep critical path
                 now = link.time_us
+                if now is not None and now != before:
+                    watch["sample_wall"] = time.monotonic()
+                    if core.link_lost is not None:
+                        vehicle.sensor_link_regained(now)
+                elif now is not None and time.monotonic() - watch["sample_wall"] > SENSOR_SILENCE_S:
+                    no_data()  # bytes, but no sensor sample (junk, or only other messages)
                 if links and now is not None and now >= next_ground_us[0]:
                     service_ground(now)
                 if duration_s is not None and first_us and now is not None and \
@@ -431,6 +473,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
                 log("simulator disconnected before the end of the run")
                 return 1
             log("simulator disconnected; reconnecting")
+            no_data(f"the {source} disconnected")
             time.sleep(0.2)
     finally:
         if link is not None:

@@ -3,12 +3,15 @@
     amv-plant [--instance I] [--speed-factor F | --lockstep-max] [--scenario FILE] [--viewer]
               [--seed N] [--duration S] [--record FILE] [--wait-first-actuator]
               [--serial DEVICE[:BAUD]] [--servo-bus PATH] [--lockstep-wait adaptive|spin|block] [--spin-us N]
+              [--on-reconnect resume|reset]
 
 `--serial` serves the simulator API on a serial port instead of TCP (PX4 HITL: the flight
 controller on USB or a UART, as `jmavsim -serial DEVICE BAUD`; default 921600 baud).
 `--servo-bus PATH` puts the arm's two servos on an emulated Dynamixel Protocol 2.0 bus: a
 pseudo-terminal whose slave device is linked at PATH, which a companion opens like a U2D2
 (`sitl/dynamixel.py` has the servo model); the joints then leave the HIL stream.
+`--on-reconnect` is what a flight stack connecting after another one finds (`sitl/server.py`):
+`resume` the vehicle as it was, `reset` back to its start.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from sitl.model.presets import PRESETS
 from sitl.plant import KEYFRAMES, Plant
 from sitl.scenario import PlantScenario, ScenarioError, load_plant_scenario
 from sitl.sensors import SensorConfig
-from sitl.server import PlantServer, PortBusy, ServerConfig
+from sitl.server import RECONNECT_POLICIES, PlantServer, PortBusy, ServerConfig
 
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
 
@@ -73,6 +76,8 @@ def main_command(
     lockstep_wait: Annotated[str, typer.Option(help="Lockstep: how to wait for each reply: adaptive | spin | "
                                                     "block (mavlink_dialect/lockstep.py).")] = "adaptive",
     spin_us: Annotated[float, typer.Option(help="Lockstep: the longest spin for a reply before sleeping.")] = 200.0,
+    on_reconnect: Annotated[str, typer.Option(help="What a flight stack connecting after another one finds: "
+                                              "resume (the vehicle as it was) | reset (back to the start).")] = "resume",
 ) -> None:
     """The MuJoCo plant behind the PX4 simulator MAVLink API."""
     if not (0 <= instance <= 9):
@@ -103,12 +108,18 @@ def main_command(
     sensors = home_from_env(SensorConfig(gps_enabled=sc.gps, mocap_enabled=sc.mocap))
     if not sc.noise:
         sensors = sensors.without_noise()
+    if on_reconnect not in RECONNECT_POLICIES:
+        fail(f"unknown --on-reconnect {on_reconnect!r} (choose from {', '.join(RECONNECT_POLICIES)})")
     plant = Plant(preset, seed=seed, sensors=sensors)
     if sc.payload_kg:
         plant.set_payload_mass(sc.payload_kg)
-    plant.reset(keyframe)
-    if any(sc.wind_force_ned_n):
-        plant.set_wind_force(sc.wind_force_ned_n)
+
+    def start_state() -> None:
+        plant.reset(keyframe)
+        if any(sc.wind_force_ned_n):
+            plant.set_wind_force(sc.wind_force_ned_n)
+
+    start_state()
     if not (math.isfinite(pace_spin_ms) and 0 <= pace_spin_ms <= 100):
         fail(f"--pace-spin-ms must be within 0..100, got {pace_spin_ms}")
     if not (math.isfinite(spin_us) and 0 <= spin_us <= 100_000):
@@ -119,7 +130,7 @@ def main_command(
     cfg = ServerConfig(instance=instance, speed_factor=speed_factor, lockstep_timeout_s=lockstep_timeout,
                        pace_spin_s=pace_spin_ms * 1e-3, spin_s=spin_us * 1e-6, wait_policy=lockstep_wait,
                        wait_first_actuator=wait_first_actuator, duration_s=duration, record_path=record, viewer=viewer,
-                       serial_device=device, serial_baud=baud)
+                       serial_device=device, serial_baud=baud, on_reconnect=on_reconnect)
     bus = None
     if servo_bus is not None:
         from sitl.dynamixel import ServoBus
@@ -133,7 +144,7 @@ def main_command(
             bus = ServoBusPort(ServoBus(step_us=plant.step_us), servo_bus)
         except OSError as e:
             fail(f"--servo-bus: cannot create {str(servo_bus)!r}: {e.strerror or e}")
-    server = PlantServer(plant, cfg, log=log, servo_bus=bus)
+    server = PlantServer(plant, cfg, log=log, servo_bus=bus, reset=start_state)
     try:
         server.bind()
     except PortBusy as e:

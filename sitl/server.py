@@ -22,7 +22,14 @@ that answers them, apply, integrate.
   counted and the step proceeds with the last commands, so a stalled client never deadlocks it.
 - Pacing: `speed_factor` 1.0 keeps sim time on the wall clock, F > 1 runs F times faster, 0 runs
   as fast as the flight stack answers (lockstep-max).
-- When the client disconnects the vehicle's state is kept and the plant waits for a new one.
+- When the client disconnects the plant stops stepping and waits for a new one. What the next one
+  finds is `on_reconnect`: "resume" (the default) keeps the vehicle's state and clock, so a flight
+  stack that reconnects (or one started in the air) takes the flight over where it stopped; "reset"
+  puts the vehicle back to its start (`reset`: the keyframe and the scenario's disturbances) with
+  its clock at 0, which a reconnecting autopilot sees as a restarted simulator (it re-initialises).
+  Either way the plant does not freewheel after a reconnection: it sends the first sample and waits
+  for the new stack's first reply before it steps again, so no physics runs on the old stack's last
+  commands.
 """
 
 from __future__ import annotations
@@ -70,6 +77,7 @@ class ServerConfig:
     viewer: bool = False
     serial_device: str | None = None  # HITL: serve this serial port instead of TCP
     serial_baud: int = 921600
+    on_reconnect: str = "resume"  # or "reset": see the module docstring
 
     @property
     def port(self) -> int:
@@ -206,9 +214,16 @@ def sleep_until(deadline: float, spin_s: float = 0.0015) -> None:
             time.sleep(left - spin_s)
 
 
+RECONNECT_POLICIES = ("resume", "reset")
+
+
 class PlantServer:
-    def __init__(self, plant: Plant, cfg: ServerConfig, log: Callable[[str], None] = print, servo_bus=None):
+    def __init__(self, plant: Plant, cfg: ServerConfig, log: Callable[[str], None] = print, servo_bus=None,
+                 reset: Callable[[], None] | None = None):
+        if cfg.on_reconnect not in RECONNECT_POLICIES:
+            raise ValueError(f"on_reconnect must be one of {', '.join(RECONNECT_POLICIES)}, got {cfg.on_reconnect!r}")
         self.plant = plant
+        self.reset = reset if reset is not None else (lambda: plant.reset("hover"))
         self.cfg = cfg
         self.servo_bus = servo_bus  # sitl.servo_port.ServoBusPort: the arm on a Dynamixel bus
         self.transport = SerialTransport(cfg) if cfg.serial_device else TcpTransport(cfg)
@@ -256,12 +271,19 @@ class PlantServer:
                     continue
                 conn, who = got
                 self.stats.connections += 1
+                if self.stats.connections > 1 and self.cfg.on_reconnect == "reset":
+                    self.reset()
+                    self.held_rotor = tuple(self.plant.data.ctrl[:4].tolist())
+                    self.held_tau = tuple(self.plant.data.ctrl[4:6].tolist())
+                    self.log("simulator: vehicle reset to its start for the new flight stack (--on-reconnect reset)")
                 self.log(f"simulator: flight stack connected from {who}")
                 self._serve_client(conn)
                 conn.close()
                 if not self._stop:
                     self.stats.disconnects += 1
-                    self.log("simulator: flight stack disconnected; vehicle state kept, waiting for a new connection")
+                    kept = "kept" if self.cfg.on_reconnect == "resume" else "to be reset"
+                    self.log(f"simulator: flight stack disconnected; vehicle state {kept}, stepping stopped, "
+                             "waiting for a new connection")
         finally:
             self.transport.close()
             self._close_viewer()
@@ -281,8 +303,10 @@ class PlantServer:
         sel = selectors.DefaultSelector()
         sel.register(conn, selectors.EVENT_READ)
         last_view = 0.0
+        # After a reconnection the plant waits for the new stack's first reply (no freewheel).
+        wait_first = cfg.wait_first_actuator or self.stats.connections > 1
         try:
-            if cfg.wait_first_actuator and not self._await_hello(conn, sel):
+            if wait_first and not self._await_hello(conn, sel):
                 return
             wall0 = time.perf_counter()
             sim0_us = plant.time_us
@@ -295,9 +319,9 @@ class PlantServer:
                 if not self._send(conn, link.sample_bytes(s)):
                     return
                 expected = link.last_sample_time_usec
-                lockstep = link.got_first_actuator or cfg.wait_first_actuator
+                lockstep = link.got_first_actuator or wait_first
                 t_wait = time.perf_counter()
-                deadline = None if (cfg.wait_first_actuator and not link.got_first_actuator) else (
+                deadline = None if (wait_first and not link.got_first_actuator) else (
                     t_wait + cfg.lockstep_timeout_s if lockstep else t_wait)
                 matched = False
                 window = self.wait.window_s() if lockstep else 0.0

@@ -172,12 +172,16 @@ class SerialEndpoint(Endpoint):
 
 
 def open_endpoint(uri: Uri, on_wait: Callable[[str], None] | None = None,
-                  should_stop: Callable[[], bool] = lambda: False, retry_s: float = 0.5) -> Endpoint | None:
+                  should_stop: Callable[[], bool] = lambda: False, retry_s: float = 0.5,
+                  on_idle: Callable[[], None] | None = None) -> Endpoint | None:
     """Open an endpoint; `tcp:` retries until the server accepts (or `should_stop()`), telling
-    `on_wait` once. Returns None if stopped while waiting."""
+    `on_wait` once; `on_idle()` runs between tries (at least every `retry_s`: the process keeps its
+    ground links alive while it waits). Returns None if stopped while waiting."""
     if uri.scheme == "tcp":
         told = False
         while not should_stop():
+            if on_idle is not None:
+                on_idle()
             s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
             s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             try:
@@ -198,6 +202,8 @@ def open_endpoint(uri: Uri, on_wait: Callable[[str], None] | None = None,
         if on_wait is not None:
             on_wait(f"waiting for a connection on TCP port {uri.port}")
         while not should_stop():
+            if on_idle is not None:
+                on_idle()
             r, _, _ = select.select([srv], [], [], 0.2)
             if r:
                 conn, _ = srv.accept()

@@ -736,7 +736,13 @@ def test_disconnect_keeps_the_vehicle_state_and_accepts_a_new_client(make_server
         first = c2.next_step()
         assert first[-1].time_usec >= last_t, "the plant's clock went back on a new connection"
         assert first[-1].time_usec - last_t <= 2 * STEP_US, "the plant stepped while no client was connected"
-        c2.start_lockstep(srv.trim)
+        # After a reconnection the plant does not freewheel on the old stack's commands: it waits
+        # for the new stack's first reply.
+        t_end = time.monotonic() + 0.3
+        while time.monotonic() < t_end:
+            c2.poll(0.05)
+        assert not c2.pending_steps(), "the plant stepped before the new flight stack answered"
+        c2.reply(first[-1], srv.trim)
         more = c2.lockstep(10, srv.trim)
         # Until the new client's first reply the plant freewheels on the held (full-thrust) commands,
         # longer on a loaded machine: a few centimetres, while a reset would be back at -2.0 m.
