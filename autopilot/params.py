@@ -6,6 +6,11 @@ shells read values once when they are configured, never inside a control law.
 
 Presets: `paper` is the seed paper's printed gains with only the conventions they need (those are
 the declared defaults); `tuned` is this project's gains for the `realistic` vehicle.
+
+A gain whose sign the convention fixes has a range that excludes the other sign (POS_X_P >= 0,
+POS_Y_P <= 0, ATT_Y_P <= 0, every gain inside the series brackets >= 0): the flipped sign makes the
+loop diverge (tests/autopilot/test_core.py flies it), so no PARAM_SET, parameter file or scenario
+can set it.
 """
 
 from __future__ import annotations
@@ -70,14 +75,14 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     # Attitude loop, eq. (15) roll/pitch PD and eq. (16) yaw PID, series form.
     _f("ATT_RP_P", 5.0, "N m/rad", 0.0, 100, "Roll/pitch gain Kp of U = Kp (e - Kd w)", "attitude"),
     _f("ATT_RP_D", 5.0, "s", 0.0, 100, "Roll/pitch rate gain Kd (inside the bracket)", "attitude"),
-    _f("ATT_Y_P", -3.0, "N m/rad", -100, 100, "Yaw gain Kp; applied as tau_z = -U_yaw", "attitude"),
+    _f("ATT_Y_P", -3.0, "N m/rad", -100, 0, "Yaw gain Kp (<= 0: tau_z = -U_yaw; > 0 diverges)", "attitude"),
     _f("ATT_Y_I", 0.001, "1/s", 0.0, 100, "Yaw integral gain Ki (inside the bracket)", "attitude"),
     _f("ATT_Y_D", 0.01, "s", 0.0, 100, "Yaw rate gain Kd (inside the bracket)", "attitude"),
     _f("ATT_Y_I_LIM", 0.5, "rad s", 0.0, 100, "Yaw integrator clamp", "attitude"),
     _i("ATT_ARM_FF", 0, "", 0, 1, "Feed-forward of the arm's gravity moment on the body", "attitude"),
     # Position loop, eqs. (17) and (18), series form, output read as an acceleration.
-    _f("POS_X_P", 10.0, "1/s^2", -100, 100, "x (forward) gain Kp -> pitch demand", "position"),
-    _f("POS_Y_P", -10.0, "1/s^2", -100, 100, "y (left) gain Kp -> roll demand", "position"),
+    _f("POS_X_P", 10.0, "1/s^2", 0, 100, "x (forward) gain Kp -> pitch demand (>= 0; < 0 diverges)", "position"),
+    _f("POS_Y_P", -10.0, "1/s^2", -100, 0, "y (left) gain Kp -> roll demand (<= 0; > 0 diverges)", "position"),
     _f("POS_XY_I", 0.1, "1/s", 0.0, 10, "Horizontal integral gain Ki (inside the bracket)", "position"),
     _f("POS_XY_D", 7.0, "s", 0.0, 100, "Horizontal velocity gain Kd (inside the bracket)", "position"),
     _f("POS_XY_DD", 1.0, "s^2", 0.0, 100, "Horizontal acceleration gain Kdd (inside the bracket)", "position"),

@@ -181,19 +181,34 @@ def test_paper_gains_hold_a_hover_in_closed_loop():
         assert np.all(np.abs(rec[f"rotor{i}_cmd"][late] - HOVER_TRIM) < 0.05)
 
 
+def _allow_any_sign(monkeypatch, name: str) -> None:
+    """The declared range excludes the flipped sign (that is what these tests justify): widen it here."""
+    from dataclasses import replace
+
+    from autopilot.params import DEFS_BY_NAME, ParamError, ParamStore
+
+    with pytest.raises(ParamError, match="outside"):
+        ParamStore("paper", {name: -DEFS_BY_NAME[name].default})
+    monkeypatch.setitem(DEFS_BY_NAME, name, replace(DEFS_BY_NAME[name], min=-100.0, max=100.0))
+
+
 @pytest.mark.parametrize("param,flipped", [("POS_Y_P", 10.0), ("POS_X_P", -10.0)])
-def test_flipped_position_gain_sign_diverges_in_closed_loop(param, flipped):
-    """The paper's Kp = [10, -10] flies the paper task; either sign flipped runs away within 5 s."""
+def test_flipped_position_gain_sign_diverges_in_closed_loop(param, flipped, monkeypatch):
+    """The paper's Kp = [10, -10] flies the paper task; either sign flipped runs away within 5 s
+    (which is why the parameter's range refuses it)."""
     good = _fly(5.0)
+    _allow_any_sign(monkeypatch, param)
     bad = _fly(5.0, **{param: flipped})
     assert good["ee_pos_err_m"][-1] < good["ee_pos_err_m"][0]
     assert np.max(np.abs(np.hypot(good["quad_roll_rad"], good["quad_pitch_rad"]))) < math.radians(3.0)
     assert not (np.nanmax(bad["ee_pos_err_m"]) < 2.0)  # far away (or non-finite)
 
 
-def test_flipped_yaw_gain_sign_diverges_in_closed_loop():
-    """tau_z = -U_yaw with Kp = -3 keeps the heading; Kp = +3 lets a tiny yaw disturbance grow."""
+def test_flipped_yaw_gain_sign_diverges_in_closed_loop(monkeypatch):
+    """tau_z = -U_yaw with Kp = -3 keeps the heading; Kp = +3 lets a tiny yaw disturbance grow
+    (which is why ATT_Y_P's range refuses it)."""
     good = _fly(10.0)
+    _allow_any_sign(monkeypatch, "ATT_Y_P")
     bad = _fly(10.0, ATT_Y_P=3.0)
     assert np.max(np.abs(good["quad_yaw_rad"])) < 1e-3
     assert np.max(np.abs(bad["quad_yaw_rad"])) > 0.1

@@ -99,6 +99,9 @@ def test_store_starts_at_defaults_in_declaration_order():
     ("NO_SUCH_PARAM", 1.0),
     ("SCH_ATT_HZ", 250.5),      # int32, not an integer
     ("EST_AID", 2),             # int32 out of range
+    ("POS_X_P", -10.0),         # the other sign diverges: excluded by the range
+    ("POS_Y_P", 10.0),
+    ("ATT_Y_P", 3.0),
 ])
 def test_set_rejects_invalid_values(name, value):
     """set() raises ParamError (a ValueError) for out-of-range, non-finite, unknown, non-integer int32."""

@@ -36,7 +36,7 @@ def attack(sysid: int, port: int, stop: threading.Event, sent: list[int]) -> Non
     frames = [M.MAVLink_command_long_message(sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, *[NAN] * 5),
               M.MAVLink_command_long_message(sysid, 1, M.MAV_CMD_DO_FLIGHTTERMINATION, 0, 1, *[NAN] * 6),
               M.MAVLink_command_long_message(sysid, 1, M.MAV_CMD_NAV_LAND, 0, *[NAN] * 7),
-              M.MAVLink_param_set_message(sysid, 1, b"POS_X_P", -10.0, M.MAV_PARAM_TYPE_REAL32)]
+              M.MAVLink_param_set_message(sysid, 1, b"ATT_RP_P", 0.0, M.MAV_PARAM_TYPE_REAL32)]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         while not stop.wait(0.05):
             for m in frames:

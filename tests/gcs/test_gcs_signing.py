@@ -129,11 +129,11 @@ def test_pymavlink_signing_talks_to_the_vehicle_both_ways(tmp_path):
         assert r["param_value"] == 7.5 and r["param_value_signed"] is True and v.vehicle.params["POS_X_P"] == 7.5
         assert r["goodsig"] >= 2 and r["badsig"] == 0
         # pymavlink with another key: the vehicle refuses it, and it refuses the vehicle
-        r = peer("udp", str(port), "--key", OTHER_KEY.hex(), "--set", "POS_X_P", "-7.5", "--wait", "1.2")
+        r = peer("udp", str(port), "--key", OTHER_KEY.hex(), "--set", "POS_X_P", "0.5", "--wait", "1.2")
         assert v.vehicle.params["POS_X_P"] == 7.5 and v.policy.rejected[REJECT_BAD_SIGNATURE] >= 1
         assert r["param_value"] is None and r["goodsig"] == 0 and r["badsig"] >= 1
         # pymavlink unsigned: refused
-        r = peer("udp", str(port), "--set", "POS_X_P", "-7.5", "--wait", "1.2")
+        r = peer("udp", str(port), "--set", "POS_X_P", "0.5", "--wait", "1.2")
         assert v.vehicle.params["POS_X_P"] == 7.5 and v.policy.rejected[REJECT_UNSIGNED] >= 1
         assert r["param_value"] is None
 

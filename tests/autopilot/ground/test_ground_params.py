@@ -66,6 +66,9 @@ def test_param_request_read_by_name_and_index_and_unknown_name(ground_sim):
     ("MIS_TAKEOFF_ALT", math.nan, REAL32),
     ("NAV_DLL_ACT", 9, INT32),
     ("COM_DL_LOSS_T", 1.0, REAL32),
+    ("POS_X_P", -6.0, REAL32),  # the sign flip that diverges (tests/autopilot/test_core.py)
+    ("POS_Y_P", 6.0, REAL32),
+    ("ATT_Y_P", 2.0, REAL32),
 ])
 def test_param_set_out_of_range_keeps_the_old_value_and_answers_param_error(ground_sim, name, value, ptype):
     # Given a parameter with its declared range

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import random
 
+import pytest
 
 from mavlink_dialect import REJECT_BAD_SIGNATURE, REJECT_REPLAY, REJECT_UNSIGNED, Codec, _crc16, mavlink as M
 from mavlink_dialect import signing_timestamp
@@ -47,7 +48,7 @@ def cmd_int(cmd: int, *p, target=(1, 1)):
 def kinds(gain: float) -> dict[str, list]:
     """Every kind of frame the issue tried, in its variants (all addressed to vehicle 1)."""
     return {
-        "PARAM_SET": [M.MAVLink_param_set_message(1, 1, b"POS_X_P", -gain, M.MAV_PARAM_TYPE_REAL32),  # sign flip
+        "PARAM_SET": [M.MAVLink_param_set_message(1, 1, b"POS_X_P", 0.1 * gain, M.MAV_PARAM_TYPE_REAL32),  # a detune
                       M.MAVLink_param_set_message(1, 1, b"ATT_RP_P", 0.0, M.MAV_PARAM_TYPE_REAL32)],
         "MISSION_CLEAR_ALL": [M.MAVLink_mission_clear_all_message(1, 1, 0),
                               M.MAVLink_mission_clear_all_message(1, 0, 0)],
@@ -127,7 +128,7 @@ def test_unsigned_wrongly_signed_and_replayed_frames_have_no_effect_and_signed_o
             frame = owner.pack(m)
             sim.send_raw(frame, link="gcs")
             recorded[kind].append(frame)
-    assert sim.params["POS_X_P"] == -gain and sim.params["ATT_RP_P"] == 0.0  # they were taken
+    assert sim.params["POS_X_P"] == pytest.approx(0.1 * gain) and sim.params["ATT_RP_P"] == 0.0  # they were taken
     assert not sim.vehicle.missions.items(0)
     sim.param_set("POS_X_P", gain, link="gcs")
     sim.param_set("ATT_RP_P", att_gain, link="gcs")
@@ -204,11 +205,12 @@ def test_unsigned_wrongly_signed_and_replayed_frames_have_no_effect_and_signed_o
     assert rej and rej[-1] == total
 
     # -- the same commands, signed with the key, are carried out --------------------------------------
-    sim.send(kinds(gain)["PARAM_SET"][0], link="gcs")  # the sign flip ...
-    assert sim.params["POS_X_P"] == -gain
+    sim.send(kinds(gain)["PARAM_SET"][0], link="gcs")  # the detune ...
+    assert sim.params["POS_X_P"] == pytest.approx(0.1 * gain)
     sim.send(M.MAVLink_param_set_message(1, 1, b"POS_X_P", gain, M.MAV_PARAM_TYPE_REAL32), link="gcs")  # ... undone
     sim.fly(0.05)
-    assert [m.param_value for m in sim.replies("PARAM_VALUE", start["mark"], link="gcs")][:2] == [-gain, gain]
+    assert [m.param_value for m in sim.replies("PARAM_VALUE", start["mark"], link="gcs")][:2] == \
+        pytest.approx([0.1 * gain, gain])
     mark = sim.send(kinds(gain)["MISSION_CLEAR_ALL"][0])
     sim.fly(0.05)
     assert sim.vehicle.missions.items(0) == [] and sim.replies("MISSION_ACK", mark)[0].type == 0

@@ -230,7 +230,7 @@ def test_set_int32_bytewise(link, store, changes):
 def test_mavsdk_style_real32_set_echo_is_bit_identical(link, store, value):
     """MAVSDK declares success only if the echoed value and type equal what it sent."""
     sent = to_float32(value)
-    name = "ATT_Y_P"  # range [-100, 100]
+    name = "ATT_Y_P" if value <= 0 else "POS_Z_P"  # ranges [-100, 0] and [0, 100]
     (m,) = link.set(name, sent, REAL32)
     assert m.param_type == REAL32
     assert f32_bits(m.param_value) == f32_bits(sent)
