@@ -92,6 +92,11 @@ class ReferenceShell:
         self._dt_s = dt_s
         self._jerk = [0.0, 0.0, 0.0]
         self.default_limits = motion_limits(params, "auto")
+        self.q_speed = params["AM_Q_RATE"]
+        self._q_target: tuple[float, float] | None = None  # where the joint path goes
+        self._q_from: list[float] = []
+        self._q_t0_us = 0
+        self._q_T_s = 0.0
 
     @property
     def body_active(self) -> bool:
@@ -123,8 +128,18 @@ class ReferenceShell:
         if self._hold_q is None:
             ref, js = bus.reference, bus.joints
             self._hold_q = ref.q_rad if ref is not None else (js.q_rad if js is not None else (0.0, 0.0))
-        if bus.joint_target is not None:
-            self._hold_q = bus.joint_target
+            self._q_target = self._hold_q
+        if bus.joint_target is not None and bus.joint_target != self._q_target:
+            # A new joint target (stow, DO_SET_ACTUATOR): a minimum-jerk path at <= AM_Q_RATE, not a
+            # step, so the servos never saturate on it.
+            self._q_target = bus.joint_target
+            self._q_from = list(self._hold_q)
+            self._q_t0_us = now_us
+            self._q_T_s = min_jerk_duration_s(distance(self._q_from, self._q_target), self.q_speed)
+        q_rate = None
+        if self._q_target is not None and self._q_from:
+            q, qd = min_jerk(self._q_from, self._q_target, (now_us - self._q_t0_us) * 1e-6, self._q_T_s)
+            self._hold_q, q_rate = (q[0], q[1]), (qd[0], qd[1])
         if not self._body_active:
             ref = None if self._from_state else bus.reference
             self._from_state = False
@@ -148,7 +163,7 @@ class ReferenceShell:
                                 lim.yaw_acc_rad_s2)
         nan3 = (math.nan, math.nan, math.nan)
         bus.reference = Reference(now_us, m.pos_ned_m, m.vel_ned_m_s, y.yaw_rad, self._hold_q, nan3, (),
-                                  m.acc_ned_m_s2, y.yaw_rate_rad_s, tuple(self._jerk))
+                                  m.acc_ned_m_s2, y.yaw_rate_rad_s, tuple(self._jerk), q_rate)
 
     def configure(self, params: ParamStore) -> None:
         """New gains and limits, keeping the reference and the CLIK state."""
@@ -158,6 +173,7 @@ class ReferenceShell:
         c.q_min, c.q_max = params["AM_Q_MIN_RAD"], params["AM_Q_MAX_RAD"]
         self.speed_max = params["CLIK_SPEED_MAX"]
         self.default_limits = motion_limits(params, "auto")
+        self.q_speed = params["AM_Q_RATE"]
 
     def run(self, now_us: int, dt_s: float) -> None:
         bus = self.bus
@@ -176,6 +192,7 @@ class ReferenceShell:
             return
         self._hold_q = None
         self._body_active = False
+        self._q_target, self._q_from = None, []
         if not self.started:
             self.clik.reset((*st.pos_ned_m, st.yaw_rad, *js.q_rad))
             p, ypr = ee_state(self.clik.gamma_r, st.pitch_rad, st.roll_rad, self.geom)
@@ -323,11 +340,20 @@ class AttitudeShell:
 
 
 class JointShell:
-    """Eq. (19) for both joints, with the optional gravity feed-forward."""
+    """Eq. (19) for both joints, with the optional gravity feed-forward.
 
-    def __init__(self, bus: Bus, params: ParamStore, geom: ArmGeometry):
+    The arm's servos are powered whenever the autopilot is (a real servo holds its position when
+    the rotors are disarmed; it does not go limp): while `hold_q` is set (disarmed) the loop holds
+    those angles instead of following the reference. The flight core sets it at boot to the first
+    joint reading (the arm stays where it was switched on) and at disarming to the last reference
+    (it stays where it was flown to), and clears it at arming, when the reference takes over
+    through a rate-limited path (`ReferenceShell`)."""
+
+    def __init__(self, bus: Bus, params: ParamStore, geom: ArmGeometry, hold_q: tuple[float, float] | None = None):
         self.bus = bus
         self.geom = geom
+        self.hold_q = hold_q
+        self.last_ref_q: tuple[float, float] | None = None
         self.configure(params)
 
     def configure(self, params: ParamStore) -> None:
@@ -338,13 +364,23 @@ class JointShell:
     def run(self, now_us: int, dt_s: float) -> None:
         bus = self.bus
         js, ref, st = bus.joints, bus.reference, bus.state
-        if js is None or ref is None:
+        if js is None:
+            return
+        if self.hold_q is not None:
+            qr = self.hold_q
+        elif ref is not None:
+            qr = self.last_ref_q = ref.q_rad
+            rate = ref.q_rate_rad_s
+            if rate is not None:  # along a joint path: where it is now, not where it was at the update
+                dt = (now_us - ref.time_us) * 1e-6
+                qr = (qr[0] + rate[0] * dt, qr[1] + rate[1] * dt)
+        else:
             return
         ff1 = ff2 = 0.0
         if self.gff and st is not None:
             g1, g2 = joint_gravity_torque(gravity_frd(st.q_wxyz, G_M_S2), js.q_rad, self.geom)
             ff1, ff2 = -g1, -g2
-        q, qd, qr = js.q_rad, js.qdot_rad_s, ref.q_rad
+        q, qd = js.q_rad, js.qdot_rad_s
         bus.joint_tau_nm = (
             joint_pd(qr[0], q[0], qd[0], self.kp, self.kp1, self.kd, ff1, self.tau_max),
             joint_pd(qr[1], q[1], qd[1], self.kp, self.kp1, self.kd, ff2, self.tau_max),
@@ -390,7 +426,8 @@ class FlightCore:
         self.reference = ReferenceShell(self.bus, p, self.geom)
         self.position = PositionShell(self.bus, p)
         self.attitude = AttitudeShell(self.bus, p, self.geom)
-        self.joint = JointShell(self.bus, p, self.geom)
+        self.joint = JointShell(self.bus, p, self.geom, getattr(getattr(self, "joint", None), "hold_q", None)
+                                if keep_estimator else None)
         self.scheduler = Scheduler([
             Loop("estimator", period_us(p["SCH_EST_HZ"]), self._run_estimator),
             Loop("clik", period_us(p["SCH_CLIK_HZ"]), self.reference.run),
@@ -446,6 +483,8 @@ class FlightCore:
     def on_joints(self, time_us: int, q_rad, qdot_rad_s) -> None:
         self.sensors.joints.update(time_us, (q_rad, qdot_rad_s))
         self.bus.joints = JointState(time_us, (q_rad[0], q_rad[1]), (qdot_rad_s[0], qdot_rad_s[1]))
+        if not self.armed and self.joint.hold_q is None:  # switched on: the servos hold where the arm is
+            self.joint.hold_q = (q_rad[0], q_rad[1])
 
     def on_truth(self, time_us: int, pos_ned_m, vel_ned_m_s, acc_ned_m_s2, q_wxyz, omega_frd_rad_s) -> None:
         if self.state_source == "truth":
@@ -508,9 +547,13 @@ class FlightCore:
     def arm(self) -> None:
         if not self.armed:
             self.reset()
+            self.joint.hold_q = None  # the reference (from where the arm is held) takes the servos over
             self.armed = True
 
     def disarm(self) -> None:
+        if self.armed:
+            j = self.joint
+            j.hold_q = j.last_ref_q or (self.bus.joints.q_rad if self.bus.joints is not None else None)
         self.armed = False
         self.idle = False
 
@@ -543,8 +586,8 @@ class FlightCore:
         self.time_us = time_us
         self.scheduler.tick(time_us)
         bus = self.bus
-        if not self.armed:
-            return ActuatorOutputs(time_us, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0), False, False)
+        if not self.armed:  # rotors off; the servos hold (JointShell.hold_q)
+            return ActuatorOutputs(time_us, (0.0, 0.0, 0.0, 0.0), bus.joint_tau_nm, False, False)
         if self.idle:
             u = self.idle_cmd
             return ActuatorOutputs(time_us, (u, u, u, u), bus.joint_tau_nm, True, False)

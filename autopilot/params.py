@@ -70,6 +70,7 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("AM_TAU_MAX_NM", 2.5, "N m", 0.01, 50, "Servo torque limit (HIL channel scale)", "arm"),
     _f("AM_STOW_Q1", 0.0, "rad", -2.0, 2.0, "Joint 1 angle held from arming until an EE task", "arm"),
     _f("AM_STOW_Q2", 0.0, "rad", -2.0, 2.0, "Joint 2 angle held from arming until an EE task", "arm"),
+    _f("AM_Q_RATE", 1.0, "rad/s", 0.05, 10, "Peak joint speed of stow / joint-target motions", "arm"),
     _f("AM_Q_MIN_RAD", -2.0, "rad", -3.14, 0.0, "Joint angle lower limit", "arm"),
     _f("AM_Q_MAX_RAD", 2.0, "rad", 0.0, 3.14, "Joint angle upper limit", "arm"),
     # Attitude loop, eq. (15) roll/pitch PD and eq. (16) yaw PID, series form.

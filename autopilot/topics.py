@@ -123,6 +123,9 @@ class Reference(NamedTuple):
     acc_ned_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     yaw_rate_rad_s: float = 0.0
     jerk_ned_m_s3: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # Rate of q_rad on a body-mode joint path (the joint loop, 10x faster, follows it between
+    # updates instead of a staircase); None: q_rad holds until the next update (CLIK).
+    q_rate_rad_s: tuple[float, float] | None = None
 
 
 class AttitudeSetpoint(NamedTuple):

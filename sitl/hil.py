@@ -16,8 +16,10 @@ when HIL_SENSOR, the clock, arrives):
   every step, mag when sampled, baro as bits 9 + 11 + 12 together)
 
 Actuators (HIL_ACTUATOR_CONTROLS): controls[0..3] rotors 0..1 in PX4 quad-X order, controls[4..5]
-arm joint torques normalised to the servo limit (-1..1); `mode` bit 128 = armed (disarmed: all
-outputs zero, as Gazebo's disarmed zero position); `flags` bit 0 = lockstep.
+arm joint torques normalised to the servo limit (-1..1); `mode` bit 128 = armed; `flags` bit 0 =
+lockstep. Disarmed, the rotors get nothing (as Gazebo's disarmed zero) but the arm's servos still take
+their torques: they are powered with the autopilot, not with the rotors, and hold the arm where it is
+(a real servo does not go limp when the motors are disarmed).
 """
 
 from __future__ import annotations
@@ -72,12 +74,9 @@ def _clamp(x: float, lo: float, hi: float) -> float:
 def decode_actuators(msg, servo_torque_max_nm: float) -> ActuatorCommand:
     c = msg.controls
     armed = bool(msg.mode & MODE_FLAG_ARMED)
-    if armed:
-        rotors = tuple(_clamp(float(c[i]), 0.0, 1.0) for i in ROTOR_CHANNELS)
-        tau = tuple(_clamp(float(c[i]), -1.0, 1.0) * servo_torque_max_nm if c[i] == c[i] else 0.0
-                    for i in JOINT_CHANNELS)
-    else:
-        rotors, tau = (0.0, 0.0, 0.0, 0.0), (0.0, 0.0)
+    rotors = tuple(_clamp(float(c[i]), 0.0, 1.0) for i in ROTOR_CHANNELS) if armed else (0.0, 0.0, 0.0, 0.0)
+    tau = tuple(_clamp(float(c[i]), -1.0, 1.0) * servo_torque_max_nm if c[i] == c[i] else 0.0
+                for i in JOINT_CHANNELS)
     return ActuatorCommand(int(msg.time_usec), rotors, tau, armed, bool(msg.flags & FLAG_LOCKSTEP))
 
 

@@ -160,7 +160,8 @@ def test_joint_channel_scaling_saturates_at_the_servo_limit():
     assert cmd.joint_tau_nm == pytest.approx((0.4 * lim, -lim))
     assert cmd.rotor_cmd == pytest.approx((0.5,) * 4)
     off = plant_link.decode_actuators(mavlink.MAVLink_hil_actuator_controls_message(1, [1.0] * 16, 1, 1), lim)
-    assert off.rotor_cmd == (0.0,) * 4 and off.joint_tau_nm == (0.0, 0.0) and not off.armed
+    assert off.rotor_cmd == (0.0,) * 4 and not off.armed
+    assert off.joint_tau_nm == pytest.approx((lim, lim)), "disarmed, the servos are still powered"
 
 
 # -- the vehicle: parameters vs MJCF ---------------------------------------------------------------

@@ -596,7 +596,7 @@ def test_disarmed_controls_give_no_thrust(make_server):
         c.hello()
         c.start_lockstep(srv.trim)
         z0 = _z(c.lockstep(50, srv.trim))
-        fall = c.lockstep(100, [1.0] * 16, mode=1)  # disarmed: PX4's mode 1
+        fall = c.lockstep(100, [1.0] * 4 + [srv.trim[4], srv.trim[5]] + [0.0] * 10, mode=1)  # disarmed: mode 1
         z1 = _z(fall)
         assert z1 - z0 > 0.12, f"disarmed full controls for 0.2 s moved z by {z1 - z0:+.3f} m (free fall ~ +0.2)"
         acc = np.array([(m.xacc, m.yacc, m.zacc) for m in sensors(fall)[10:]])

@@ -390,7 +390,7 @@ def test_do_set_actuator_moves_the_arm_joints_over_their_range(flying_sim):
 
     # When MAVSDK's set_actuator(1, 0.5) and set_actuator(2, -0.5) land in one DO_SET_ACTUATOR (p7 = set 0)
     ack = sim.command(SET_ACTUATOR, 0.5, -0.5, NAN, NAN, NAN, NAN, 0)
-    sim.fly(2.0)
+    sim.fly(3.0)  # a minimum-jerk path at AM_Q_RATE (1 rad/s peak): 2.7 s for 1.4 rad
     # Then it is ACCEPTED and the joints go to the mapped angles
     assert ack.result == OK
     assert sim.truth.q_rad == pytest.approx((q_of(0.5), q_of(-0.5)), abs=0.03)
