@@ -28,6 +28,7 @@ from autopilot.geo import LocalOrigin
 from autopilot.geofence import Geofence
 from autopilot.land_detector import LandDetector
 from autopilot.modes.base import ACCEPTED, Events, FlightMode, Result
+from autopilot.modes.descend import DescendMode
 from autopilot.modes.follow_target import FollowTargetMode, TargetFix
 from autopilot.modes.land import LandMode
 from autopilot.modes.loiter import LoiterMode
@@ -47,7 +48,12 @@ MODES: dict[str, tuple[int, int]] = {
 }
 MODE_BY_NUMBERS = {v: k for k, v in MODES.items()}
 MODE_CLASSES = (ManualStabilizedMode, AltitudeMode, PositionMode, OrbitMode, TakeoffMode, LoiterMode, MissionMode,
-                RtlMode, LandMode, FollowTargetMode, OffboardMode, StabilizedMode)
+                RtlMode, LandMode, FollowTargetMode, OffboardMode, StabilizedMode, DescendMode)
+# Failsafe-only navigation states and the custom mode PX4 reports for them (get_px4_custom_mode).
+REPORTED_AS = {"DESCEND": "LAND"}
+# Modes that fly on the local position (PX4's mode_req_local_position); OFFBOARD only for
+# trajectory and end-effector setpoints, not attitude ones.
+NEEDS_POSITION = {"POSCTL", "ORBIT", "TAKEOFF", "LOITER", "MISSION", "RTL", "LAND", "FOLLOW_TARGET", "OFFBOARD"}
 FORCE_MAGIC = 21196  # PX4's "skip the checks" value of COMPONENT_ARM_DISARM param2
 
 R = mavlink  # short alias for enums
@@ -57,7 +63,7 @@ __all__ = ["ACCEPTED", "Commander", "Events", "FORCE_MAGIC", "MODES", "ManualInp
 
 
 def custom_mode(nav: str) -> int:
-    main, sub = MODES[nav]
+    main, sub = MODES[REPORTED_AS.get(nav, nav)]
     return (main << 16) | (sub << 24)
 
 
@@ -103,7 +109,8 @@ class Commander:
         b = R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | R.MAV_MODE_FLAG_STABILIZE_ENABLED
         if self.armed:
             b |= R.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.nav in ("TAKEOFF", "LOITER", "MISSION", "RTL", "LAND", "FOLLOW_TARGET", "POSCTL", "ORBIT"):
+        if self.nav in ("TAKEOFF", "LOITER", "MISSION", "RTL", "LAND", "FOLLOW_TARGET", "POSCTL", "ORBIT",
+                        "DESCEND"):
             b |= R.MAV_MODE_FLAG_AUTO_ENABLED | R.MAV_MODE_FLAG_GUIDED_ENABLED
         elif self.nav == "OFFBOARD":
             b |= R.MAV_MODE_FLAG_GUIDED_ENABLED
@@ -430,6 +437,7 @@ class Commander:
             return self._take_events()
         dt_s = 0.02 if self._last_update_us is None else min((now_us - self._last_update_us) * 1e-6, 0.1)
         self._last_update_us = now_us
+        self._follow_estimator_resets()
         st = self.core.bus.state
         if st is not None:
             if self.home is None:
@@ -451,13 +459,23 @@ class Commander:
         sp = self.core.bus.attitude_sp
         if sp is None or self.mode.landed_phase() == R.MAV_LANDED_STATE_TAKEOFF:
             return
-        if self.land_detector.update(now_us, st.vel_ned_m_s, sp.thrust_n):
-            self.landed = True
-            self._landed_since = now_us
-            self.core.set_idle(True)
-            self.core.set_attitude_target(None)
+        vel = st.vel_ned_m_s if not self.mode.level_only else (0.0, 0.0, st.vel_ned_m_s[2])
+        if self.land_detector.update(now_us, vel, sp.thrust_n):
+            self.touched_down(now_us, st)
+
+    def touched_down(self, now_us: int, st) -> None:
+        """On the ground: rotors at idle, the setpoint where the vehicle is, the failsafe-only mode left."""
+        self.landed = True
+        self._landed_since = now_us
+        if self.nav == "DESCEND":
+            self.mode.exit(now_us)
+            self.mode = self.modes["LOITER"]
+            self.events.mode_changed = True
+        self.core.set_idle(True)
+        self.core.set_attitude_target(None)
+        if st is not None:
             self.core.set_trajectory_setpoint(TrajectorySetpoint(now_us, st.pos_ned_m, yaw_rad=st.yaw_rad))
-            self.say(R.MAV_SEVERITY_INFO, "Landing detected")
+        self.say(R.MAV_SEVERITY_INFO, "Landing detected")
 
     def _auto_disarm(self, now_us: int) -> None:
         t = self.params["COM_DISARM_LAND"]
@@ -468,3 +486,31 @@ class Commander:
             self.core.disarm()
             self.say(R.MAV_SEVERITY_INFO, "Disarmed after landing")
             self.events.mode_changed = True
+
+    # -- estimator resets and the local position ---------------------------------------------
+    def _follow_estimator_resets(self) -> None:
+        """The estimate jumped onto a new measurement (the core has moved the setpoints): move home
+        with it, as PX4's home position follows EKF resets, and tell the active mode."""
+        resets = self.core.resets
+        for dpos, dyaw in resets:
+            if self.home is not None:
+                h = self.home
+                self.home = (h[0] + dpos[0], h[1] + dpos[1], h[2] + dpos[2])
+            self.mode.estimator_reset(dpos, dyaw)
+        resets.clear()
+
+    def position_invalid(self, now_us: int) -> str | None:
+        """Why the local position cannot be flown on (PX4's local_position_invalid: the estimator's
+        validity, or an accuracy worse than COM_POS_FS_EPH), None while it can."""
+        h = self.core.estimator_health(now_us)
+        if not h.position_valid:
+            return h.problem or "no valid position estimate"
+        eph = h.pos_horiz_accuracy_m
+        if eph > self.params["COM_POS_FS_EPH"]:
+            return f"horizontal accuracy {eph:.1f} m worse than COM_POS_FS_EPH {self.params['COM_POS_FS_EPH']:g} m"
+        return None
+
+    def flies_on_position(self) -> bool:
+        """The active mode needs the local position (PX4's mode requirements)."""
+        off = self.offboard
+        return self.nav in NEEDS_POSITION and not (self.nav == "OFFBOARD" and off is not None and off.kind == "attitude")

@@ -216,6 +216,32 @@ class ReferenceShell:
         """Current point of the desired EE path: NED position, yaw, pitch."""
         return self._desired
 
+    def shift(self, dpos, dyaw: float) -> None:
+        """Move the paths, the shaped body reference, the CLIK state and the targets they compare
+        with by an estimator reset."""
+        def moved(v: list) -> list:  # [n, e, d] or [n, e, d, yaw, pitch]
+            if not v:
+                return v
+            out = [v[0] + dpos[0], v[1] + dpos[1], v[2] + dpos[2], *v[3:]]
+            if len(out) > 3:
+                out[3] += dyaw
+            return out
+
+        self._path_from, self._path_to, self._desired = moved(self._path_from), moved(self._path_to), moved(self._desired)
+        tr = self.translation
+        tr.pos = [tr.pos[0] + dpos[0], tr.pos[1] + dpos[1], tr.pos[2] + dpos[2]]
+        self.heading.yaw = wrap_pi(self.heading.yaw + dyaw)
+        t = self._target
+        if t is not None:
+            p = t.pos_ned_m
+            self._target = t._replace(pos_ned_m=(p[0] + dpos[0], p[1] + dpos[1], p[2] + dpos[2]),
+                                      yaw_rad=wrap_pi(t.yaw_rad + dyaw))
+        g = self.clik.gamma_r
+        g[0] += dpos[0]
+        g[1] += dpos[1]
+        g[2] += dpos[2]
+        g[3] += dyaw
+
 
 class PositionShell:
     """The position loop (eqs. 17, 18) on the references. The velocity feed-forward is POS_VEL_FF
@@ -273,6 +299,14 @@ class PositionShell:
             return
         # end-effector mode as ReferenceShell decides it: an arm and no body trajectory setpoint
         self.pid.g = self.gains_ee if bus.trajectory_setpoint is None and bus.joints is not None else self.gains_body
+        if bus.level:  # PX4's Descend: no horizontal position control, level, only the height loop
+            p, v = st.pos_ned_m, st.vel_ned_m_s
+            d = self.pid.update(p, (0.0, 0.0, v[2]), st.acc_ned_m_s2, st.yaw_rad, st.roll_rad, st.pitch_rad,
+                                (p[0], p[1], ref.pos_ned_m[2]), (0.0, 0.0, ref.vel_ned_m_s[2]), dt_s,
+                                (0.0, 0.0, ref.acc_ned_m_s2[2]), (0.0, 0.0, ref.jerk_ned_m_s3[2]))
+            bus.attitude_sp = AttitudeSetpoint(now_us, 0.0, 0.0, ref.yaw_rad, d.thrust_n, 0.0, 0.0,
+                                               ref.yaw_rate_rad_s)
+            return
         d = self.pid.update(st.pos_ned_m, st.vel_ned_m_s, st.acc_ned_m_s2, st.yaw_rad, st.roll_rad,
                             st.pitch_rad, ref.pos_ned_m, ref.vel_ned_m_s, dt_s, ref.acc_ned_m_s2, ref.jerk_ned_m_s3)
         bus.attitude_sp = AttitudeSetpoint(now_us, d.roll_rad, d.pitch_rad, ref.yaw_rad, d.thrust_n,
@@ -401,6 +435,7 @@ class FlightCore:
         self.incidents = Incidents()  # bad input dropped and handler failures contained, for the links to report
         self.link_lost: str | None = None  # why no sensor data arrives (set by the process shell), None while it does
         self.time_us = 0  # the last step's sensor time
+        self.resets: list[tuple[tuple[float, float, float], float]] = []  # estimator jumps, for the commander
         self._build()
 
     def reinitialize(self) -> None:
@@ -440,10 +475,10 @@ class FlightCore:
         """Rebuild the controllers (integrators, CLIK, paths) from the current parameters; the
         estimator and its state are kept."""
         b = self.bus
-        kept = (b.ee_target, b.trajectory_setpoint, b.joint_target, b.attitude_target)
+        kept = (b.ee_target, b.trajectory_setpoint, b.joint_target, b.attitude_target, b.level)
         self._build(keep_estimator=True)
         b = self.bus
-        b.ee_target, b.trajectory_setpoint, b.joint_target, b.attitude_target = kept
+        b.ee_target, b.trajectory_setpoint, b.joint_target, b.attitude_target, b.level = kept
 
     def apply_params(self) -> None:
         """Take new gains and limits in flight without resetting any state (PX4's parameter
@@ -538,6 +573,14 @@ class FlightCore:
             self.position.pid.reset()
         self.bus.attitude_target = target
 
+    def set_level(self, level: bool) -> None:
+        """Descend without a horizontal position (PX4's Descend): level attitude, the position target
+        gives only the height (and the yaw)."""
+        if level != self.bus.level:  # the horizontal integrators start again; the height's keeps the trim
+            pid = self.position.pid
+            pid.i_fwd = pid.i_left = 0.0
+        self.bus.level = level
+
     def set_joint_target(self, q_rad: tuple[float, float] | None) -> None:
         """Joint angles for the arm while the body is position-controlled (None: hold)."""
         if q_rad is not None and not all(math.isfinite(v) for v in q_rad):
@@ -578,9 +621,31 @@ class FlightCore:
 
     # -- the cycle ---------------------------------------------------------------------------
     def _run_estimator(self, now_us: int, dt_s: float) -> None:
-        st = self.estimator.update(now_us, dt_s)
+        est = self.estimator
+        st = est.update(now_us, dt_s)
         if st is not None:
             self.bus.state = st
+        jump = est.take_resets()
+        if jump is not None:
+            self._shift_setpoints(*jump)
+
+    def _shift_setpoints(self, dpos, dyaw: float) -> None:
+        """The estimate was reset onto a measurement (it jumped by dpos, dyaw): move every target
+        and path with it, so the vehicle stays where it physically is (PX4's flight tasks shift
+        their setpoints by the estimator's reset deltas). `resets` keeps them for the commander."""
+        b = self.bus
+
+        def move(p):
+            return (p[0] + dpos[0], p[1] + dpos[1], p[2] + dpos[2])
+
+        if b.trajectory_setpoint is not None:  # (NaN axes stay NaN: velocity setpoints are not moved)
+            t = b.trajectory_setpoint
+            b.trajectory_setpoint = t._replace(pos_ned_m=move(t.pos_ned_m), yaw_rad=wrap_pi(t.yaw_rad + dyaw))
+        if b.ee_target is not None:
+            t = b.ee_target
+            b.ee_target = t._replace(pos_ned_m=move(t.pos_ned_m), yaw_rad=wrap_pi(t.yaw_rad + dyaw))
+        self.reference.shift(dpos, dyaw)
+        self.resets.append((tuple(dpos), dyaw))
 
     def step(self, time_us: int) -> ActuatorOutputs:
         self.time_us = time_us

@@ -75,6 +75,7 @@ class Failsafes:
         st = c.core.bus.state
         if c.armed and st is not None and self._attitude_failure(now_us, st):
             return
+        self._navigation_failure(now_us)
         if self.pending is not None:
             due, act, why = self.pending
             if not c.armed or c.landed:
@@ -115,6 +116,26 @@ class Failsafes:
         self.c.say(R.MAV_SEVERITY_EMERGENCY, "Attitude failure detected: motors off")
         self.c.events.mode_changed = True
         return True
+
+    def _navigation_failure(self, now_us: int) -> None:
+        """PX4's mode fallback for a mode that flies on the local position when there is none: Hold,
+        Return and Land need it, so Descend (level, height only, landing) is what is left, at once.
+        When the position is back, hold there (PX4 would resume the mode the user had chosen; an
+        aerial manipulator's task needs the user to decide again)."""
+        c = self.c
+        if not c.armed or c.landed or not c.core.state_valid:
+            return  # (no estimate yet at all: an in-air start before its first sample)
+        uses_position = c.flies_on_position()
+        why = c.position_invalid(now_us) if uses_position or c.nav == "DESCEND" else None
+        if uses_position and why is not None:
+            c.say(R.MAV_SEVERITY_CRITICAL, f"Navigation failure: {why}")
+            c.say(R.MAV_SEVERITY_CRITICAL, "Failsafe (navigation failure): autopilot disengaged, descending")
+            self.active = True
+            self.pending = None
+            self._take(now_us, 4, "navigation failure", quiet=True)
+        elif c.nav == "DESCEND" and why is None:
+            c.say(R.MAV_SEVERITY_INFO, "Position estimate regained: holding position")
+            self._take(now_us, 1, "position regained", quiet=True)
 
     def _rc_loss_exempt(self) -> bool:
         bits, nav = int(self.c.params["COM_RCL_EXCEPT"]), self.c.nav
@@ -177,6 +198,8 @@ class Failsafes:
         elif act == 3:
             c.land(now_us)
             c.say(R.MAV_SEVERITY_WARNING, f"Failsafe ({why}): landing")
+        elif act == 4:  # Descend (no position: PX4's fallback; not a NAV_DLL_ACT value)
+            c.switch("DESCEND", now_us)
         else:
             c.hold(now_us)
             if not quiet:

@@ -183,6 +183,7 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("GF_MAX_HOR_DIST", 0.0, "m", 0, 10000, "Geofence: max horizontal distance from home (0 = off)", "commander"),
     _f("GF_MAX_VER_DIST", 0.0, "m", 0, 10000, "Geofence: max altitude above home (0 = off)", "commander"),
     _i("GF_PREDICT", 0, "", 0, 1, "Geofence: act on the predicted stopping point, not the position", "commander"),
+    _f("COM_POS_FS_EPH", 5.0, "m", 0.0, 1000, "Horizontal accuracy beyond which the position is invalid", "commander"),
     _f("FD_FAIL_R", 60.0, "deg", 0, 180, "Failure detector: roll beyond this disarms (0 = off)", "commander"),
     _f("FD_FAIL_P", 60.0, "deg", 0, 180, "Failure detector: pitch beyond this disarms (0 = off)", "commander"),
     _f("LNDMC_TRIG_TIME", 1.0, "s", 0.1, 10, "Land detector: still with low thrust this long", "commander"),
@@ -216,15 +217,16 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("EST_GPSV_NOISE", 0.1, "m/s", 0.001, 10, "GPS velocity noise", "estimator"),
     _f("EST_ACC_LP_HZ", 10.0, "Hz", 0.0, 100, "Low-pass on the published acceleration (0 = none)", "estimator"),
     _f("EST_BARO_NOISE", 0.3, "m", 0.01, 100, "Barometer altitude noise", "estimator"),
-    # Innovation gates (PX4's EKF2_*_GATE defaults), in standard deviations: a test ratio above 1
-    # is an innovation outside its gate. They scale the reported test ratios (ESTIMATOR_STATUS,
-    # the ULog's estimator_status); fusion does not reject on them yet.
+    # Innovation gates (PX4's EKF2_*_GATE defaults), in standard deviations: a sample whose test
+    # ratio is above 1 is outside its gate and not fused (autopilot/estimation/aiding.py).
     _f("EST_EVP_GATE", 5.0, "SD", 1.0, 10, "Motion-capture position innovation gate", "estimator"),
     _f("EST_EVA_GATE", 5.0, "SD", 1.0, 10, "Motion-capture attitude innovation gate", "estimator"),
     _f("EST_GPS_P_GATE", 5.0, "SD", 1.0, 10, "GPS position innovation gate", "estimator"),
     _f("EST_GPS_V_GATE", 5.0, "SD", 1.0, 10, "GPS velocity innovation gate", "estimator"),
     _f("EST_BARO_GATE", 5.0, "SD", 1.0, 10, "Barometer height innovation gate", "estimator"),
     _f("EST_HDG_GATE", 3.0, "SD", 1.0, 10, "Gravity / magnetometer attitude innovation gate", "estimator"),
+    _f("EST_NOAID_TOUT", 5.0, "s", 0.5, 10, "Dead reckoning this long makes the position invalid (EKF2_NOAID_TOUT)",
+       "estimator"),
     # Failure injection (PX4's SYS_FAILURE_EN): MAV_CMD_INJECT_FAILURE is refused while it is 0.
     _i("SYS_FAILURE_EN", 0, "", 0, 1, "Enable failure injection (MAV_CMD_INJECT_FAILURE)", "commander"),
 )

@@ -159,6 +159,7 @@ class Bus:
     trajectory_setpoint: TrajectorySetpoint | None = None
     joint_target: tuple[float, float] | None = None
     attitude_target: AttitudeTarget | None = None
+    level: bool = False  # Descend: level attitude, only the height is controlled (no horizontal position)
     reference: Reference | None = None
     attitude_sp: AttitudeSetpoint | None = None
     torque_frd_nm: tuple[float, float, float] = (0.0, 0.0, 0.0)

@@ -145,6 +145,10 @@ class Vehicle:
                 self._first_state_us = now_us
             elif now_us - self._first_state_us > ORIGIN_WAIT_US and self.last_gps is None:
                 self.commander.set_origin(DEFAULT_ORIGIN)
+        est = self.core.estimator
+        est.in_air = not self.commander.landed
+        for text in est.take_events():  # the estimator's aiding changes, as EKF2's information events
+            self.ground.broadcast(self.ground_statustext(4 if "reset" in text or "stopped" in text else 6, f"EKF {text}"))
         ev = self.commander.update(now_us)
         for severity, text in ev.texts:
             self.ground.broadcast(self.ground_statustext(severity, text))

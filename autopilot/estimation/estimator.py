@@ -20,13 +20,24 @@ from __future__ import annotations
 
 import math
 
+from autopilot.estimation.aiding import (
+    ATT_FAIL_US,
+    BARO_TIMEOUT_US,
+    EV_FAIL_US,
+    EV_RESETS_IN_AIR,
+    EV_TIMEOUT_US,
+    GNSS_FAIL_US,
+    GNSS_TIMEOUT_US,
+    HGT_FAIL_US,
+    MAG_TIMEOUT_US,
+    SourceControl,
+)
 from autopilot.estimation.filters import AttitudeFilter, AxisKalman, rotate
 from autopilot.estimation.health import (
     MISSING_AID,
     MISSING_BARO,
     MISSING_IMU,
     MISSING_MAG,
-    NO_AID_TIMEOUT_US,
     AidSource,
     EstimatorHealth,
     innovation_test_ratio,
@@ -58,12 +69,23 @@ class Estimator:
         self.gates = {"ev_pos": params["EST_EVP_GATE"], "ev_att": params["EST_EVA_GATE"],
                       "gnss_pos": params["EST_GPS_P_GATE"], "gnss_vel": params["EST_GPS_V_GATE"],
                       "baro_hgt": params["EST_BARO_GATE"], "grav_mag": params["EST_HDG_GATE"]}
+        g = self.gates
+        self.ctl = {  # EKF2's control logic, one per aid source (`autopilot.estimation.aiding`)
+            "ev_pos": SourceControl("ev_pos", g["ev_pos"], EV_TIMEOUT_US, EV_FAIL_US, EV_RESETS_IN_AIR),
+            "ev_att": SourceControl("ev_att", g["ev_att"], EV_TIMEOUT_US, ATT_FAIL_US),
+            "gnss_pos": SourceControl("gnss_pos", g["gnss_pos"], GNSS_TIMEOUT_US, GNSS_FAIL_US),
+            "gnss_vel": SourceControl("gnss_vel", g["gnss_vel"], GNSS_TIMEOUT_US, GNSS_FAIL_US),
+            "baro_hgt": SourceControl("baro_hgt", g["baro_hgt"], BARO_TIMEOUT_US, HGT_FAIL_US),
+            "grav_mag": SourceControl("grav_mag", g["grav_mag"], MAG_TIMEOUT_US, ATT_FAIL_US),
+        }
+        self.noaid_us = int(round(params["EST_NOAID_TOUT"] * 1e6))
+        self.in_air = False  # the vehicle's landed state (the core keeps it): EV resets are budgeted in the air
         self.initialized = False  # position initialised (a VehicleState is published)
         self.att_initialized = False  # attitude aligned (an AttitudeEstimate is published)
         self._sources: dict[str, tuple] = {}  # name -> (time_us, innovation, variance, fused)
         self._time_us = 0
         self._imu_us: int | None = None  # last update with IMU samples
-        self._aid_us: int | None = None  # last update that fused a position aid
+        self._aid_us: int | None = None  # last update that fused (or reset onto) a horizontal position aid
         self._seen = set()  # inputs ever received: "imu", "mocap", "gps", "baro", "mag"
         self._attitude: tuple | None = None  # (time_us, q, yaw, pitch, roll, omega)
         self._health: tuple | None = None  # ((now_us, update time), EstimatorHealth) of the last call
@@ -76,9 +98,16 @@ class Estimator:
         self._gps = None
         self._baro_alt_m = None
         self._mag = None
-        self._home = None  # (lat, lon, alt) of the local origin, from the first GPS fix
-        self._baro_offset_m = None
+        self._home = None  # (lat, lon, alt) that GPS positions are measured from (the local frame's origin)
+        self._baro_offset_m = None  # baro altitude at local height 0
         self._acc_f = (0.0, 0.0, 0.0)
+        # Resets of the state onto a measurement, as EKF2 counts them (the controllers shift their
+        # setpoints by the deltas: `take_resets`).
+        self.pos_reset_counter = 0
+        self.quat_reset_counter = 0
+        self._reset_dpos = [0.0, 0.0, 0.0]
+        self._reset_dyaw = 0.0
+        self.events: list[str] = []  # what changed in the aiding, for the STATUSTEXTs (`take_events`)
 
     # -- inputs ------------------------------------------------------------------------------
     def on_imu(self, accel_frd, gyro_frd) -> None:
@@ -102,6 +131,22 @@ class Estimator:
     def on_mag(self, mag_frd_gauss) -> None:
         self._mag = mag_frd_gauss
         self._seen.add("mag")
+
+    # -- what changed ------------------------------------------------------------------------
+    def take_resets(self) -> tuple[tuple[float, float, float], float] | None:
+        """The position and yaw jumps of the resets since the last call ((dn, de, dd), dyaw), or None."""
+        d, dyaw = self._reset_dpos, self._reset_dyaw
+        if d == [0.0, 0.0, 0.0] and dyaw == 0.0:
+            return None
+        self._reset_dpos, self._reset_dyaw = [0.0, 0.0, 0.0], 0.0
+        return (d[0], d[1], d[2]), dyaw
+
+    def take_events(self) -> list[str]:
+        ev, self.events = self.events, []
+        return ev
+
+    def _say(self, text: str) -> None:
+        self.events.append(text)
 
     # -- update ------------------------------------------------------------------------------
     def _can_align(self) -> bool:
@@ -127,6 +172,7 @@ class Estimator:
 
     def _initialize(self) -> bool:
         """Initialise the position from its aid (and the attitude with it, if not aligned yet)."""
+        t = self._time_us
         if self.aid == 0:
             if self._mocap is None:
                 return False
@@ -137,6 +183,8 @@ class Estimator:
                 self.att.q = tuple(q)
             for ax, p in zip(self.axes, pos):
                 ax.reset(p)
+            self.ctl["ev_pos"].start_active(t)
+            self.ctl["ev_att"].start_active(t)
             return True
         if self._gps is None or self._baro_alt_m is None or not (self.att_initialized or self._can_align()):
             return False
@@ -148,6 +196,8 @@ class Estimator:
         for ax, v in zip(self.axes, vel):
             ax.reset(0.0, v, var_p=1.0, var_v=0.1)
         self._gps = None
+        for name in ("gnss_pos", "gnss_vel", "baro_hgt", "grav_mag"):
+            self.ctl[name].start_active(t)
         return True
 
     def update(self, time_us: int, dt_s: float) -> VehicleState | None:
@@ -163,6 +213,14 @@ class Estimator:
             if self._imu_us is None:
                 self._seen.add("imu")
             self._imu_us = time_us
+        ctl = self.ctl
+        for c in ctl.values():
+            was = c.active
+            c.poll(time_us)
+            if was and not c.active:
+                self._say(f"{c.name} fusion stopped: {c.stop_reason}")
+        if not self.in_air:
+            ctl["ev_pos"].landed()
         if not self.initialized:
             self.initialized = self._initialize()
             if self.initialized:
@@ -173,14 +231,17 @@ class Estimator:
                     return None
                 self._align_from_gravity_mag()
                 self.att_initialized = True
+                ctl["grav_mag"].start_active(time_us)
         att = self.att
         att.predict(self._last_gyro, dt_s)
-        if self.aid == 0 and self.initialized:
-            if self._mocap is not None:
-                self._fuse_attitude("ev_att", att.error_from_reference(self._mocap[1]), self.r_mocap_att)
-        else:
-            self._fuse_attitude("grav_mag", att.error_from_gravity_mag(self._last_accel, self._mag, MAG_NED_REF_GAUSS),
-                                self.r_grav)
+        ev_att = ctl["ev_att"]
+        if self.aid == 0 and self.initialized and self._mocap is not None:
+            self._attitude_aid("ev_att", att.error_from_reference(self._mocap[1]), self.r_mocap_att,
+                               lambda: att.reset(tuple(self._mocap[1]), self.r_mocap_att))
+        if not (self.aid == 0 and self.initialized and ev_att.active):
+            # Gravity and the magnetometer hold the attitude whenever motion capture does not.
+            err = att.error_from_gravity_mag(self._last_accel, self._mag, MAG_NED_REF_GAUSS)
+            self._attitude_aid("grav_mag", err, self.r_grav, self._realign if self._mag is not None else None)
             self._mag = None
         q = att.q
         b = att.bias
@@ -195,22 +256,20 @@ class Estimator:
         acc = (a_w[0], a_w[1], a_w[2] + G_M_S2)
         for ax, a in zip(self.axes, acc):
             ax.predict(a, dt_s)
-        if self.aid == 0:
-            if self._mocap is not None:
-                self._fuse_position("ev_pos", self._mocap[0], self.r_mocap)
-                self._mocap = None
-        else:
-            if self._gps is not None:
-                lat, lon, alt, vel = self._gps
-                lat0, lon0, alt0 = self._home
-                n_m = math.radians(lat - lat0) * EARTH_RADIUS_M
-                e_m = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
-                self._fuse_position("gnss_pos", (n_m, e_m, -(alt - alt0)), self.r_gps)
-                self._fuse_velocity("gnss_vel", vel, self.r_gps_v)
-                self._gps = None
-            if self._baro_alt_m is not None:
-                self._fuse_height("baro_hgt", -(self._baro_alt_m - self._baro_offset_m), self.r_baro)
-                self._baro_alt_m = None
+        if self.aid == 0 and self._mocap is not None:
+            self._position_aid("ev_pos", self._mocap[0], self.r_mocap, reset_allowed=True)
+            if ctl["ev_pos"].active and (ctl["gnss_pos"].active or ctl["baro_hgt"].active):
+                for name in ("gnss_pos", "gnss_vel", "baro_hgt"):
+                    if ctl[name].active:
+                        ctl[name].stop("motion capture is back")
+                        self._say(f"{name} fusion stopped: motion capture is back")
+        self._mocap = None
+        if self._gps is not None:
+            self._gps_aid()
+            self._gps = None
+        if self._baro_alt_m is not None:
+            self._baro_aid()
+            self._baro_alt_m = None
         if self.acc_lp_hz > 0.0:
             k = 1.0 - math.exp(-2.0 * math.pi * self.acc_lp_hz * dt_s)
             f = self._acc_f
@@ -220,36 +279,137 @@ class Estimator:
         x, y, z = self.axes
         return VehicleState(time_us, (x.p, y.p, z.p), (x.v, y.v, z.v), self._acc_f, q, yaw, pitch, roll, omega)
 
-    # -- fusion: innovation first, then the correction (a gate would decide in between) ----------
-    def _fuse_attitude(self, name: str, err, var) -> None:
-        att = self.att
-        self._sources[name] = (self._time_us, err, att.innovation_variance(var), True)
-        att.correct(err, var)
+    def _failover(self) -> bool:
+        """Motion capture is the aid but is not being fused: GPS and the barometer take over."""
+        return self.aid == 0 and not self.ctl["ev_pos"].active
 
-    def _fuse_position(self, name: str, z, r_var: float) -> None:
+    def _gps_aid(self) -> None:
+        lat, lon, alt, vel = self._gps
+        ctl = self.ctl
+        if self._home is None:
+            if self.aid != 0 or not ctl["ev_pos"].active:
+                return
+            # Motion capture aids: tie GPS to the local frame at the first fix, such that the fix maps
+            # onto the current estimate (the origin the fallback to GPS will use).
+            lat0, lon0 = lat, lon
+            n, e, d = (ax.p for ax in self.axes)
+            self._home = (lat0 - math.degrees(n / EARTH_RADIUS_M),
+                          lon0 - math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0)))), alt + d)
+            return
+        lat0, lon0, alt0 = self._home
+        z = (math.radians(lat - lat0) * EARTH_RADIUS_M,
+             math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0)), -(alt - alt0))
+        if self.aid == 1 or self._failover():
+            other = self.aid == 0 and ctl["ev_pos"].active
+            self._position_aid("gnss_pos", z, self.r_gps, reset_allowed=not other)
+            self._velocity_aid("gnss_vel", vel, self.r_gps_v, reset_allowed=not other)
+        else:  # standby: the innovations are reported, nothing is fused
+            self._report_position("gnss_pos", z, self.r_gps)
+
+    def _baro_aid(self) -> None:
+        ctl = self.ctl
+        alt = self._baro_alt_m
+        height_aided = self.aid == 0 and ctl["ev_pos"].active
+        if height_aided or self._baro_offset_m is None:
+            # Height comes from motion capture: keep the barometer's offset to it (a slow average, so the
+            # fallback starts where the estimate is) and report its innovation.
+            zz = self.axes[2]
+            off = alt + zz.p
+            self._baro_offset_m = off if self._baro_offset_m is None else self._baro_offset_m + 0.02 * (off - self._baro_offset_m)
+            y, s = zz.position_innovation(-(alt - self._baro_offset_m), self.r_baro)
+            self._sources["baro_hgt"] = (self._time_us, (y,), (s,), False)
+            return
+        z = -(alt - self._baro_offset_m)
+        ax = self.axes[2]
+        y, s = ax.position_innovation(z, self.r_baro)
+        d = self._decide("baro_hgt", (y,), (s,), (self.r_baro,), True, self.in_air)
+        self._sources["baro_hgt"] = (self._time_us, (y,), (s,), d != "reject")
+        if d == "fuse":
+            ax.apply_position(y, s)
+        elif d == "reset":
+            self._reset_axes((None, None, z), self.r_baro, "baro_hgt")
+
+    # -- fusion: innovation first, then the gate decides (`aiding.SourceControl`) ------------------
+    def _decide(self, name: str, innovation, innovation_var, obs_var, reset_allowed: bool, in_air: bool) -> str:
+        c = self.ctl[name]
+        was = c.active
+        d = c.decide(self._time_us, innovation, innovation_var, obs_var, reset_allowed, in_air)
+        if was and not c.active:
+            self._say(f"{name} fusion stopped: {c.stop_reason}")
+        elif not was and c.active and d == "fuse" and self.initialized:
+            self._say(f"{name} fusion started")
+        return d
+
+    def _realign(self) -> None:
+        self._align_from_gravity_mag()
+        self.att.reset(self.att.q, self.r_grav)
+
+    def _attitude_aid(self, name: str, err, var, reset) -> None:
+        att = self.att
+        S = att.innovation_variance(var)
+        R = var if isinstance(var, tuple) else (var, var, var)
+        d = self._decide(name, err, S, R, reset is not None, self.in_air)
+        self._sources[name] = (self._time_us, err, S, d != "reject")
+        if d == "fuse":
+            att.correct(err, var)
+        elif d == "reset":
+            yaw0 = quat_to_euler_zyx(att.q)[0]
+            reset()
+            dyaw = math.remainder(quat_to_euler_zyx(att.q)[0] - yaw0, 2.0 * math.pi)
+            self._reset_dyaw += dyaw
+            self.quat_reset_counter += 1
+            self._say(f"{name}: attitude reset onto a consistent new measurement (yaw {math.degrees(dyaw):+.1f} deg)")
+
+    def _position_aid(self, name: str, z, r_var: float, reset_allowed: bool) -> None:
         x, y, zz = self.axes
         (yx, sx), (yy, sy), (yz, sz) = (x.position_innovation(z[0], r_var), y.position_innovation(z[1], r_var),
                                         zz.position_innovation(z[2], r_var))
-        self._sources[name] = (self._time_us, (yx, yy, yz), (sx, sy, sz), True)
-        x.apply_position(yx, sx)
-        y.apply_position(yy, sy)
-        zz.apply_position(yz, sz)
-        self._aid_us = self._time_us
+        innov, S = (yx, yy, yz), (sx, sy, sz)
+        d = self._decide(name, innov, S, (r_var,) * 3, reset_allowed, self.in_air)
+        self._sources[name] = (self._time_us, innov, S, d != "reject")
+        if d == "fuse":
+            x.apply_position(yx, sx)
+            y.apply_position(yy, sy)
+            zz.apply_position(yz, sz)
+            self._aid_us = self._time_us
+        elif d == "reset":
+            self._reset_axes(z, r_var, name)
+            self._aid_us = self._time_us
 
-    def _fuse_velocity(self, name: str, z, r_var: float) -> None:
+    def _report_position(self, name: str, z, r_var: float) -> None:
+        x, y, zz = self.axes
+        (yx, sx), (yy, sy), (yz, sz) = (x.position_innovation(z[0], r_var), y.position_innovation(z[1], r_var),
+                                        zz.position_innovation(z[2], r_var))
+        self._sources[name] = (self._time_us, (yx, yy, yz), (sx, sy, sz), False)
+
+    def _velocity_aid(self, name: str, z, r_var: float, reset_allowed: bool) -> None:
         x, y, zz = self.axes
         (yx, sx), (yy, sy), (yz, sz) = (x.velocity_innovation(z[0], r_var), y.velocity_innovation(z[1], r_var),
                                         zz.velocity_innovation(z[2], r_var))
-        self._sources[name] = (self._time_us, (yx, yy, yz), (sx, sy, sz), True)
-        x.apply_velocity(yx, sx)
-        y.apply_velocity(yy, sy)
-        zz.apply_velocity(yz, sz)
+        innov, S = (yx, yy, yz), (sx, sy, sz)
+        d = self._decide(name, innov, S, (r_var,) * 3, reset_allowed, self.in_air)
+        self._sources[name] = (self._time_us, innov, S, d != "reject")
+        if d == "fuse":
+            x.apply_velocity(yx, sx)
+            y.apply_velocity(yy, sy)
+            zz.apply_velocity(yz, sz)
+        elif d == "reset":
+            for ax, v in zip(self.axes, z):
+                ax.reset_velocity(v, r_var)
+            self._say(f"{name}: velocity reset onto a consistent new measurement")
 
-    def _fuse_height(self, name: str, z: float, r_var: float) -> None:
-        ax = self.axes[2]
-        y, s = ax.position_innovation(z, r_var)
-        self._sources[name] = (self._time_us, (y,), (s,), True)
-        ax.apply_position(y, s)
+    def _reset_axes(self, z, r_var: float, name: str) -> None:
+        """Reset the position (the axes given; None keeps one) onto a measurement, noting the jump."""
+        jump2 = 0.0
+        for i, (ax, p) in enumerate(zip(self.axes, z)):
+            if p is None:
+                continue
+            d = p - ax.p
+            jump2 += d * d
+            self._reset_dpos[i] += d
+            ax.reset_position(p, r_var)
+        self.pos_reset_counter += 1
+        self._say(f"{name}: position reset onto a consistent new measurement ({math.sqrt(jump2):.2f} m)")
 
     # -- what the estimator knows ------------------------------------------------------------
     def attitude(self) -> AttitudeEstimate | None:
@@ -266,7 +426,8 @@ class Estimator:
         return h
 
     def _compute_health(self, now_us: int) -> EstimatorHealth:
-        aided = self._aid_us is not None and now_us - self._aid_us <= NO_AID_TIMEOUT_US
+        ctl = self.ctl
+        aided = self._aid_us is not None and now_us - self._aid_us <= self.noaid_us
         imu_fresh = self._imu_us is not None and now_us - self._imu_us <= 100_000
         pos_valid = self.initialized and aided
         x, y, z = self.axes
@@ -281,6 +442,9 @@ class Estimator:
         avar = self.att.angle_variance if self.att_initialized else (math.nan,) * 3
         sources = tuple(AidSource(name, t, innov, var, self.gates[name], innovation_test_ratio(innov, var, self.gates[name]),
                                   fused) for name, (t, innov, var, fused) in self._sources.items())
+        horizontal = [n for n in ("ev_pos", "gnss_pos") if ctl[n].active]
+        failing = tuple(f"{c.name}: {c.problem}" for c in ctl.values()
+                        if c.problem is not None and (c.active or c.rejected or c.stop_reason))
         if pos_valid:
             problem = None
         elif "imu" not in self._seen:
@@ -294,16 +458,21 @@ class Estimator:
                 problem = MISSING_MAG
         else:
             what = "motion capture (ODOMETRY)" if self.aid == 0 else "GPS (HIL_GPS)"
-            problem = f"position aid lost: no {what} fused for {(now_us - self._aid_us) * 1e-6:.1f} s"
-        baro_ok = self.aid == 1 and self.initialized and "baro_hgt" in self._sources \
-            and now_us - self._sources["baro_hgt"][0] <= NO_AID_TIMEOUT_US
+            why = "; ".join(f"{c.name}: {c.stop_reason or 'innovation rejected'}"
+                            for c in (ctl["ev_pos"], ctl["gnss_pos"]) if not c.active and (c.stop_reason or c.rejected))
+            problem = f"position aid lost: no {what} fused for more than {self.noaid_us * 1e-6:g} s" + \
+                (f" ({why})" if why else "")
+        height = self.initialized and any(ctl[n].active for n in ("ev_pos", "gnss_pos", "baro_hgt")) and (
+            self._aid_us is not None or ctl["baro_hgt"].active)
         return EstimatorHealth(
             time_us=now_us, aid="mocap" if self.aid == 0 else "gps", tilt_aligned=self.att_initialized,
             yaw_aligned=self.att_initialized, attitude_valid=self.att_initialized and imu_fresh,
-            velocity_valid=pos_valid, position_valid=pos_valid, height_valid=pos_valid or baro_ok,
-            dead_reckoning=self.initialized and not aided, pos_horiz_accuracy_m=eph, pos_vert_accuracy_m=epv,
+            velocity_valid=pos_valid, position_valid=pos_valid, height_valid=pos_valid or height,
+            dead_reckoning=self.initialized and not horizontal, pos_horiz_accuracy_m=eph, pos_vert_accuracy_m=epv,
             vel_accuracy_m_s=evh, pos_var_ned_m2=pvar, vel_var_ned_m2_s2=vvar, att_var_rad2=avar, sources=sources,
-            problem=problem)
+            problem=problem, aiding=tuple(c.name for c in ctl.values() if c.active), failing=failing,
+            rejected=tuple(c.name for c in ctl.values() if c.rejected),
+            pos_reset_counter=self.pos_reset_counter, quat_reset_counter=self.quat_reset_counter)
 
 
 def baro_altitude_m(pressure_hpa: float) -> float:
@@ -312,11 +481,18 @@ def baro_altitude_m(pressure_hpa: float) -> float:
 
 
 class TruthSource:
-    """Ground truth as the state estimate (simulation only)."""
+    """Ground truth as the state estimate (simulation only): nothing to gate, never a reset."""
 
     def __init__(self) -> None:
         self._truth = None
         self._time_us = 0
+        self.in_air = False
+
+    def take_resets(self) -> None:
+        return None
+
+    def take_events(self) -> list[str]:
+        return []
 
     def on_truth(self, pos_ned_m, vel_ned_m_s, acc_ned_m_s2, q_wxyz, omega_frd_rad_s) -> None:
         self._truth = (pos_ned_m, vel_ned_m_s, acc_ned_m_s2, q_wxyz, omega_frd_rad_s)

@@ -168,6 +168,15 @@ class AxisKalman:
         self.p, self.v = p0, v0
         self.P00, self.P01, self.P11 = var_p, 0.0, var_v
 
+    def reset_position(self, p0: float, var_p: float) -> None:
+        """Jump the position onto a measurement (variance `var_p`), keeping the velocity."""
+        self.p = p0
+        self.P00, self.P01 = var_p, 0.0
+
+    def reset_velocity(self, v0: float, var_v: float) -> None:
+        self.v = v0
+        self.P01, self.P11 = 0.0, var_v
+
     def predict(self, a: float, dt: float) -> None:
         self.p += self.v * dt + 0.5 * a * dt * dt
         self.v += a * dt

@@ -30,8 +30,8 @@ STALE_COUNT = 100
 # missed samples; GPS after EKF2's 0.5 s; external vision after EKF2_EV_DELAY-scale 0.5 s).
 TIMEOUT_US = {"imu": 100_000, "mag": 500_000, "baro": 500_000, "gps": 500_000, "mocap": 500_000,
               "joints": 100_000}
-# EKF2_NOAID_TOUT: dead reckoning without any position aid for longer than this makes the
-# position estimate invalid (reported; the controllers keep flying on it).
+# EKF2_NOAID_TOUT's default (the estimator reads EST_NOAID_TOUT): dead reckoning without any
+# position aid for longer than this makes the position estimate invalid.
 NO_AID_TIMEOUT_US = 5_000_000
 
 # Why there is no position estimate, per EST_AID (0 motion capture, 1 GPS + baro + mag), and what
@@ -149,7 +149,7 @@ class EstimatorHealth(NamedTuple):
     yaw_aligned: bool
     attitude_valid: bool
     velocity_valid: bool
-    position_valid: bool  # local position aided within NO_AID_TIMEOUT_US
+    position_valid: bool  # local position aided within EST_NOAID_TOUT
     height_valid: bool
     dead_reckoning: bool  # initialised but no position aid fused for a while
     pos_horiz_accuracy_m: float  # 1-sigma, from the covariance (NaN before alignment)
@@ -160,6 +160,12 @@ class EstimatorHealth(NamedTuple):
     att_var_rad2: tuple[float, float, float]  # attitude error angle, body axes
     sources: tuple[AidSource, ...]
     problem: str | None  # why there is no valid position estimate (None when there is one)
+    # The aiding as EKF2's estimator_status_flags tell it (`autopilot.estimation.aiding`):
+    aiding: tuple[str, ...] = ()  # the sources being fused now (cs_ev_pos, cs_gnss_pos, ...)
+    failing: tuple[str, ...] = ()  # "ev_pos: innovation rejected (test ratio 3.1e+04)", "gnss_pos: no data ..."
+    rejected: tuple[str, ...] = ()  # sources whose last sample failed the gate (reject_hor_pos, ...)
+    pos_reset_counter: int = 0  # resets of the position onto a measurement (EKF2's reset_count_pos_ne)
+    quat_reset_counter: int = 0
 
     def source(self, name: str) -> AidSource | None:
         for s in self.sources:

@@ -49,7 +49,7 @@ class FlightMode:
     name = ""
     needs_manual_input = False
     flies_at_cruise = False  # a DO_CHANGE_SPEED re-flies its setpoint at the new speed
-
+    level_only = False  # no horizontal position control (Descend): the land detector ignores the horizontal speed
 
     def __init__(self, commander: "Commander"):
         self.c = commander
@@ -66,12 +66,22 @@ class FlightMode:
     def landed_phase(self) -> int | None:
         return None
 
+    def estimator_reset(self, dpos, dyaw: float) -> None:
+        """The estimate jumped by `dpos` onto a new measurement (the flight core has moved the
+        published setpoint): move the mode's own local targets with it (PX4's flight tasks apply
+        the reset deltas)."""
+
     def speed_changed(self, now_us: int) -> None:
         """DO_CHANGE_SPEED while active: an auto mode flies its current setpoint at the new cruise
         speed at once (PX4's navigator republishes the triplet with the new cruising speed)."""
         t = self.c.core.bus.trajectory_setpoint
         if self.flies_at_cruise and t is not None and t.limits is not None:
             self.c.core.set_trajectory_setpoint(t._replace(limits=auto_limits(self.c)))
+
+
+def moved(p, dpos) -> tuple:
+    """A local point (or its first len(p) axes) moved by an estimator reset."""
+    return tuple(a + d for a, d in zip(p, dpos))
 
 
 def position_setpoint(now_us: int, pos_ned_m, yaw_rad: float, limits, vel_ned_m_s=(0.0, 0.0, 0.0),

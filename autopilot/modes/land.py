@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from autopilot.modes.base import FlightMode, R, Result, ACCEPTED, auto_limits
+from autopilot.modes.base import FlightMode, R, Result, ACCEPTED, auto_limits, moved
 from autopilot.topics import TrajectorySetpoint
 
 
@@ -72,3 +72,6 @@ class LandMode(FlightMode):
 
     def landed_phase(self) -> int | None:
         return R.MAV_LANDED_STATE_LANDING
+
+    def estimator_reset(self, dpos, dyaw: float) -> None:
+        self.motion.xy = moved(self.motion.xy, dpos)

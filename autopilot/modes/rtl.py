@@ -6,7 +6,7 @@ whole return, which a mission's NAV_RETURN_TO_LAUNCH item reuses.
 
 from __future__ import annotations
 
-from autopilot.modes.base import ACCEPTED, FlightMode, R, Result, auto_limits, position_setpoint
+from autopilot.modes.base import ACCEPTED, FlightMode, R, Result, auto_limits, moved, position_setpoint
 from autopilot.modes.land import LandMotion
 
 
@@ -70,3 +70,8 @@ class RtlMode(FlightMode):
 
     def landed_phase(self) -> int | None:
         return R.MAV_LANDED_STATE_LANDING if self.motion.phase == "land" else None
+
+    def estimator_reset(self, dpos, dyaw: float) -> None:
+        m = self.motion
+        m._target = moved(m._target, dpos)
+        m.land.xy = moved(m.land.xy, dpos)

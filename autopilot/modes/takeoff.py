@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from autopilot.modes.base import ACCEPTED, FlightMode, R, Result, auto_limits, position_setpoint
+from autopilot.modes.base import ACCEPTED, FlightMode, R, Result, auto_limits, moved, position_setpoint
 
 
 def takeoff_altitude_d(c, alt_amsl_m: float) -> tuple[float, str, int]:
@@ -71,3 +71,6 @@ class TakeoffMode(FlightMode):
 
     def landed_phase(self) -> int | None:
         return R.MAV_LANDED_STATE_TAKEOFF
+
+    def estimator_reset(self, dpos, dyaw: float) -> None:
+        self.motion.target = moved(self.motion.target, dpos)

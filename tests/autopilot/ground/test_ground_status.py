@@ -74,25 +74,40 @@ def test_a_wrong_then_lost_motion_capture_shows_in_ratios_flags_and_health(groun
     sim = ground_sim
     sim.param_set("SYS_FAILURE_EN", 1, M.MAV_PARAM_TYPE_INT32)
     sim.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ESTIMATOR_STATUS, 10_000)  # every 10 ms
+    before = sim.pos
     # When motion capture reports 0.5 m off (a wrong marker)
     ack = sim.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_VIO, M.FAILURE_TYPE_WRONG, 0)
     assert ack.result == M.MAV_RESULT_ACCEPTED
     mark = sim.mark()
-    sim.fly(1.0)
-    # Then the position test ratio leaves its gate: far out for a few samples, until the estimate has
-    # followed the jump (nothing gates it yet)
+    sim.fly(0.9)
+    # Then the position test ratio leaves its gate and the jump is not fused: the estimate stays put
     ratios = [m.pos_horiz_ratio for m in sim.replies("ESTIMATOR_STATUS", mark)]
-    assert max(ratios) > 100 and ratios[-1] < 1
-    # And when it stops altogether, vision goes unhealthy within 0.6 s ...
+    assert ratios[5] > 100 and min(ratios[5:]) > 1  # (falling as the unaided covariance grows)
+    assert math.dist(sim.pos, before) < 0.05  # dead reckoning, far from the 0.5 m jump
+    assert "ev_pos" in sim.core.estimator_health().rejected
+    # ... until the rejected samples have agreed with each other for EKF2's 1 s: then it is a consistent
+    # new source, and the estimate is reset onto it (said so), the ratio back inside the gate
+    sim.fly(0.4)
+    assert sim.pos[0] - before[0] == pytest.approx(0.5, abs=0.02)
+    assert any(t.startswith("EKF ev_pos: position reset") for t in sim.texts(mark))
+    assert sim.last("ESTIMATOR_STATUS").pos_horiz_ratio < 1
+    assert sim.core.estimator_health().pos_reset_counter == 1
+    # And when it stops altogether, vision goes unhealthy within 0.6 s and GPS takes over the position
+    mark = sim.mark()
     sim.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_VIO, M.FAILURE_TYPE_OFF, 0)
     sim.fly(0.8)
     assert bits(sim.last("SYS_STATUS"), VISION) == (True, True, False)
+    h = sim.core.estimator_health()
+    assert "gnss_pos" in h.aiding and "ev_pos" not in h.aiding and h.position_valid
+    assert "EKF gnss_pos fusion started" in sim.texts(mark)
+    # ... and with GPS gone as well, after PX4's 5 s without aiding the position is no longer valid
     acc_before = sim.core.estimator_health().pos_horiz_accuracy_m
-    # ... and after PX4's 5 s without aiding the position is no longer valid, its accuracy grown
-    sim.fly(5.0)
+    sim.command(M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF, 0)
+    sim.fly(6.0)
     e = sim.last("ESTIMATOR_STATUS")
     assert not e.flags & M.ESTIMATOR_POS_HORIZ_REL and e.flags & M.ESTIMATOR_ATTITUDE
-    assert e.pos_horiz_accuracy > 10 * acc_before
+    print(f"\nhorizontal accuracy {acc_before:.3f} m with GPS, {e.pos_horiz_accuracy:.3f} m 6 s after it went")
+    assert e.pos_horiz_accuracy > 3 * acc_before
     assert bits(sim.last("SYS_STATUS"), PREARM)[2] is False
     assert "position aid lost" in sim.core.estimator_health().problem
 
