@@ -17,7 +17,7 @@ from autopilot.params import PRESETS, ParamError, ParamStore
 from autopilot.topics import EeTarget
 
 TOP_LEVEL = {"name", "description", "run", "vehicle", "sensors", "disturbance", "autopilot", "targets",
-             "fc_link"}  # [fc_link]: the companion's (companion/scenario.py)
+             "fc_link", "faults"}  # [fc_link]: the companion's (companion/scenario.py); [[faults]]: the plant's
 _AUTOPILOT_KEYS = {"gains", "state", "params"}
 _TARGET_KEYS = {"time_s", "ee_ned_m", "yaw_deg", "pitch_deg"}
 _RUN_KEYS = {"duration_s"}

@@ -19,6 +19,7 @@ from autopilot.params import ParamStore
 from autopilot.recording import AUTOPILOT_COLUMNS, autopilot_row
 from autopilot.ulog import FlightLogger
 from autopilot.topics import EeTarget
+from sitl.faults import FaultTimeline
 from sitl.frames import vec_world_to_ned
 from sim.record import merge
 from sitl.plant import Plant
@@ -65,6 +66,7 @@ class RunConfig:
     gps: bool = True
     mocap: bool = True
     ulog_dir: Path | None = None  # write the onboard ULog of the flight here
+    faults: tuple = ()  # sitl.faults.Fault timeline (a scenario's [[faults]])
 
 
 @dataclass
@@ -91,6 +93,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
     plant.reset(cfg.keyframe)
     if any(cfg.wind_force_ned_n):
         plant.set_wind_force(cfg.wind_force_ned_n)
+    faults = FaultTimeline(cfg.faults)
     core = FlightCore(params, cfg.state)
     core.arm()
     tau_max, servo_max = params["AM_TAU_MAX_NM"], plant.servo_torque_max_nm
@@ -115,6 +118,8 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
         while next_event < len(events) and events[next_event].time_s * 1e6 <= t_us:
             core.set_ee_target(events[next_event].target)
             next_event += 1
+        if faults:
+            faults.before_sample(plant, t_us)
         if truth_only:
             tr = plant.sample_truth()
             v = _F32_TRUTH.unpack(_F32_TRUTH.pack(*tr.q_rad, *tr.qdot_rad_s, *tr.pos_ned_m, *tr.vel_ned_m_s,
@@ -123,6 +128,8 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
             core.on_truth(t_us, v[4:7], v[7:10], v[10:13], v[13:17], v[17:20])
         else:
             s = plant.sample()
+            if faults:
+                s = faults.sample(s)
             tr = s.truth
             imu = _F32_6.unpack(_F32_6.pack(*s.imu.accel_frd_m_s2, *s.imu.gyro_frd_rad_s))
             core.on_imu(t_us, imu[0:3], imu[3:6])
@@ -159,7 +166,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
             break
         rc, jt = out.rotor_cmd, out.joint_tau_nm
         u = _F32_6.unpack(_F32_6.pack(rc[0], rc[1], rc[2], rc[3], jt[0] / tau_max, jt[1] / tau_max))
-        plant.apply(u[0:4], (u[4] * servo_max, u[5] * servo_max))
+        plant.apply(*faults.actuators(t_us, u[0:4], (u[4] * servo_max, u[5] * servo_max)))
         plant.advance()
     wall = time.perf_counter() - t_wall
     if flight_log is not None:

@@ -33,7 +33,7 @@ class Scenario:
             duration_s=duration_s or a.duration_s or 60.0, seed=p.seed, noise=p.noise,
             targets=[TargetEvent(t.time_s, t.target) for t in a.targets], param_overrides=dict(a.params),
             payload_kg=p.payload_kg, wind_force_ned_n=p.wind_force_ned_n, keyframe=p.keyframe,
-            gps=p.gps, mocap=p.mocap)
+            gps=p.gps, mocap=p.mocap, faults=p.faults)
 
 
 def resolve(path_or_name: str) -> Path:

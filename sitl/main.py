@@ -31,6 +31,7 @@ from sitl.model.presets import PRESETS
 from sitl.plant import KEYFRAMES, Plant
 from sitl.scenario import PlantScenario, ScenarioError, load_plant_scenario
 from sitl.sensors import SensorConfig
+from sitl.faults import FaultTimeline
 from sitl.server import RECONNECT_POLICIES, PlantServer, PortBusy, ServerConfig
 
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
@@ -114,10 +115,14 @@ def main_command(
     if sc.payload_kg:
         plant.set_payload_mass(sc.payload_kg)
 
+    faults = FaultTimeline(sc.faults)
+
     def start_state() -> None:
         plant.reset(keyframe)
+        plant.set_payload_mass(sc.payload_kg)  # (a dropped payload is back)
         if any(sc.wind_force_ned_n):
             plant.set_wind_force(sc.wind_force_ned_n)
+        faults.restart()  # the timeline runs on the plant's clock, which starts again
 
     start_state()
     if not (math.isfinite(pace_spin_ms) and 0 <= pace_spin_ms <= 100):
@@ -144,7 +149,7 @@ def main_command(
             bus = ServoBusPort(ServoBus(step_us=plant.step_us), servo_bus)
         except OSError as e:
             fail(f"--servo-bus: cannot create {str(servo_bus)!r}: {e.strerror or e}")
-    server = PlantServer(plant, cfg, log=log, servo_bus=bus, reset=start_state)
+    server = PlantServer(plant, cfg, log=log, servo_bus=bus, reset=start_state, faults=faults)
     try:
         server.bind()
     except PortBusy as e:

@@ -110,6 +110,10 @@ class Plant:
         self._a_q = (adr["q1"], adr["q2"])
         self._a_qd = (adr["qd1"], adr["qd2"])
         self._joint_qpos = [int(m.jnt_qposadr[m.joint(j).id]) for j in ARM_JOINTS]
+        self._joint_ids = [m.joint(j).id for j in ARM_JOINTS]
+        self._locks: dict[int, object] = {}  # jammed joints (faults): index -> its own range, to restore
+        self.payload_kg = 0.0
+        self.wind_force_ned_n = (0.0, 0.0, 0.0)
         self._g = -float(m.opt.gravity[2])
         self.total_mass_kg = float(m.body_subtreemass[m.body("pelican").id])
         self.reset("hover")
@@ -122,6 +126,9 @@ class Plant:
             self.seed = seed
         m, d = self.model, self.data
         mujoco.mj_resetDataKeyframe(m, d, m.key(keyframe).id)
+        for j in list(self._locks):
+            self.lock_joint(j, None)
+        self.wind_force_ned_n = (0.0, 0.0, 0.0)
         if keyframe == "hover":
             d.ctrl[:] = self.hover_trim()
         if m.na:
@@ -186,6 +193,19 @@ class Plant:
         self._forwarded = False
         self._tick += 1
 
+    def lock_joint(self, joint: int, q_rad: float | None) -> None:
+        """A jammed servo gearbox (`sitl.faults`): arm joint `joint` (0 or 1) can no longer move from
+        `q_rad` (its joint limits closed around it: a constraint the solver holds, whatever the
+        torque); None frees it again."""
+        m = self.model
+        jid = self._joint_ids[joint]
+        if q_rad is None:
+            if joint in self._locks:
+                m.jnt_range[jid] = self._locks.pop(joint)
+        else:
+            self._locks.setdefault(joint, m.jnt_range[jid].copy())
+            m.jnt_range[jid] = (q_rad - 1e-4, q_rad + 1e-4)
+
     def truth(self) -> Truth:
         """Ground truth of the state the last `sample()` (or reset) computed."""
         sd = self.data.sensordata.tolist()
@@ -243,15 +263,22 @@ class Plant:
             self._link2_mass0 = base = (float(m.body_mass[link]), m.body_ipos[link].copy())
         mass0, ipos0 = base
         ee_x = float(m.site_pos[m.site("ee").id][0])
+        self.payload_kg = float(mass_kg)
         total = mass0 + mass_kg
         m.body_mass[link] = total
         m.body_ipos[link] = (ipos0 * mass0 + np.array([ee_x, 0.0, 0.0]) * mass_kg) / total
+        # mj_setConst works in the data at qpos0: keep the state (a payload dropped in flight)
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, self.data, state, spec)
         mujoco.mj_setConst(m, self.data)
+        mujoco.mj_setState(m, self.data, state, spec)
         self._forwarded = False
         self.total_mass_kg = float(m.body_subtreemass[m.body("pelican").id])
 
     def set_wind_force(self, force_ned_n) -> None:
         """A constant external force on the body origin (steady wind), NED newtons."""
+        self.wind_force_ned_n = tuple(float(f) for f in force_ned_n)
         fw = vec_world_to_ned(force_ned_n)
         self.data.xfrc_applied[self.model.body("pelican").id, :3] = fw
 

@@ -13,11 +13,12 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from sitl.faults import Fault, FaultError, FaultTimeline
 from sitl.model.presets import PRESETS
 from sitl.plant import KEYFRAMES
 
 TOP_LEVEL = {"name", "description", "run", "vehicle", "sensors", "disturbance", "autopilot", "targets",
-             "fc_link"}  # [fc_link]: the companion's (companion/scenario.py)
+             "fc_link", "faults"}  # [fc_link]: the companion's (companion/scenario.py); [[faults]]: sitl/faults.py
 _TABLES = {
     "vehicle": {"preset", "keyframe", "payload_kg"},
     "sensors": {"noise", "seed", "gps", "mocap"},
@@ -39,6 +40,7 @@ class PlantScenario:
     gps: bool = True
     mocap: bool = True
     wind_force_ned_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    faults: tuple[Fault, ...] = ()  # the [[faults]] timeline (sitl/faults.py)
 
 
 def read_toml(path: Path) -> dict:
@@ -66,7 +68,11 @@ def plant_scenario(doc: dict, where: str = "scenario") -> PlantScenario:
         if bad:
             raise ScenarioError(f"{where}: unknown key(s) in [{table}]: {', '.join(sorted(bad))}")
         vals.update(t)
-    s = PlantScenario(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in vals.items()})
+    try:
+        faults = FaultTimeline.from_tables(doc.get("faults", []), where).faults
+    except FaultError as e:
+        raise ScenarioError(str(e)) from None
+    s = PlantScenario(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in vals.items()}, faults=faults)
     if s.preset not in PRESETS:
         raise ScenarioError(f"{where}: unknown vehicle preset {s.preset!r} (choose from {', '.join(PRESETS)})")
     if s.keyframe not in KEYFRAMES:

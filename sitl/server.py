@@ -50,6 +50,7 @@ import select
 import numpy as np
 
 from mavlink_dialect.lockstep import WaitPolicy
+from sitl.faults import FaultTimeline
 from sitl.hil import HIL_TIME_ORIGIN_US, PlantLink
 from sitl.plant import Plant
 from sitl.recording import PLANT_COLUMNS, plant_row
@@ -219,11 +220,12 @@ RECONNECT_POLICIES = ("resume", "reset")
 
 class PlantServer:
     def __init__(self, plant: Plant, cfg: ServerConfig, log: Callable[[str], None] = print, servo_bus=None,
-                 reset: Callable[[], None] | None = None):
+                 reset: Callable[[], None] | None = None, faults: FaultTimeline | None = None):
         if cfg.on_reconnect not in RECONNECT_POLICIES:
             raise ValueError(f"on_reconnect must be one of {', '.join(RECONNECT_POLICIES)}, got {cfg.on_reconnect!r}")
         self.plant = plant
         self.reset = reset if reset is not None else (lambda: plant.reset("hover"))
+        self.faults = faults if faults is not None else FaultTimeline()  # the scenario's [[faults]]
         self.cfg = cfg
         self.servo_bus = servo_bus  # sitl.servo_port.ServoBusPort: the arm on a Dynamixel bus
         self.transport = SerialTransport(cfg) if cfg.serial_device else TcpTransport(cfg)
@@ -311,8 +313,15 @@ class PlantServer:
             wall0 = time.perf_counter()
             sim0_us = plant.time_us
             bus = self.servo_bus
+            faults = self.faults
             while not self._stop:
+                if faults:
+                    faults.before_sample(plant, plant.time_us)
+                    while faults.log:
+                        self.log(f"simulator: {faults.log.pop(0)[1]}")
                 s = plant.sample()
+                if faults:
+                    s = faults.sample(s)
                 if bus is not None:  # the joints are the servos': on the bus, not in the HIL stream
                     bus.publish(s.time_us + HIL_TIME_ORIGIN_US, s.truth.q_rad, s.truth.qdot_rad_s)
                     s = s._replace(joints=None)
@@ -385,7 +394,7 @@ class PlantServer:
                 if bus is not None:
                     bus.wait_command(cfg.lockstep_timeout_s)
                     tau = bus.torques_nm()
-                plant.apply(self.held_rotor, tau)
+                plant.apply(*faults.actuators(plant.time_us, self.held_rotor, tau))
                 plant.advance()
                 self.stats.steps += 1
                 if self._viewer is not None:

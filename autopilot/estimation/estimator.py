@@ -238,6 +238,9 @@ class Estimator:
         if self.aid == 0 and self.initialized and self._mocap is not None:
             self._attitude_aid("ev_att", att.error_from_reference(self._mocap[1]), self.r_mocap_att,
                                lambda: att.reset(tuple(self._mocap[1]), self.r_mocap_att))
+        if self.aid == 0 and self.initialized and ev_att.active and ctl["grav_mag"].active:
+            ctl["grav_mag"].stop("motion capture is back")  # standby again, as GPS is
+            self._say("grav_mag fusion stopped: motion capture is back")
         if not (self.aid == 0 and self.initialized and ev_att.active):
             # Gravity and the magnetometer hold the attitude whenever motion capture does not.
             err = att.error_from_gravity_mag(self._last_accel, self._mag, MAG_NED_REF_GAUSS)

@@ -1,6 +1,7 @@
 """An in-process vehicle with a real plant and no sockets, talked to as a ground station would.
 
     sim = Sim("ground")                 # MuJoCo plant at keyframe `ground`, Vehicle("tuned", "estimated")
+    sim = Sim("ground", faults=[Fault("rotor_loss", 3.0, rotor=2)])   # with physical faults (sitl/faults.py)
     sim.send(msg)                       # a ground-station message (Codec(245, 190), MAVSDK's ids) into a link
     sim.fly(2.0)                        # 2 s of sensor clock: plant -> core -> plant, ground.poll every 10 ms
     sim.replies("COMMAND_ACK")          # what came back, parsed by the ground station's codec
@@ -32,6 +33,7 @@ from mavlink_dialect import Codec, mavlink as M
 
 from autopilot.params import ParamStore
 from autopilot.vehicle import Vehicle
+from sitl.faults import FaultTimeline
 from sitl.plant import Plant
 
 NAN = float("nan")
@@ -115,13 +117,16 @@ class Rx:
 
 class Sim:
     def __init__(self, keyframe: str = "ground", in_air: bool = False, overrides: dict | None = None,
-                 log_dir=None, sensors=None, raise_m: float = 0.0):
+                 log_dir=None, sensors=None, raise_m: float = 0.0, faults=(), payload_kg: float = 0.0):
         self.plant = Plant("realistic", seed=0, **({"sensors": sensors} if sensors is not None else {}))
+        if payload_kg:
+            self.plant.set_payload_mass(payload_kg)
         self.plant.reset(keyframe)
         if raise_m:  # start that much higher (the keyframe's pose and velocity, far from the ground)
             import mujoco
             self.plant.data.qpos[2] += raise_m
             mujoco.mj_forward(self.plant.model, self.plant.data)
+        self.faults = FaultTimeline(tuple(faults))  # physical faults in the plant (sitl/faults.py)
         self.params = ParamStore("tuned", overrides)
         self.vehicle = Vehicle(self.params, "estimated", system_id=1, log_dir=log_dir)
         self.core = self.vehicle.core
@@ -149,7 +154,12 @@ class Sim:
         fail = v.failures  # injected failures act between plant and core, as on the sim link
         for _ in range(n):
             t = self.k * self.step_us
+            faults = self.faults
+            if faults:
+                faults.before_sample(plant, t)
             s = plant.sample()
+            if faults:
+                s = faults.sample(s)
             fail.imu(core, t, s.imu.accel_frd_m_s2, s.imu.gyro_frd_rad_s)
             if s.mag:
                 fail.mag(core, t, s.mag.mag_frd_gauss)
@@ -167,7 +177,7 @@ class Sim:
                 core.on_joints(t, s.joints.q_rad, s.joints.qdot_rad_s)
             v.before_step(t)
             out = core.step(t)
-            plant.apply(*fail.outputs(t, out.rotor_cmd, out.joint_tau_nm))
+            plant.apply(*self.faults.actuators(t, *fail.outputs(t, out.rotor_cmd, out.joint_tau_nm)))
             plant.advance()
             self.last_sample = s
             self.watch.sample(s.truth, out, out.armed, core.bus.attitude_sp, core.idle)
