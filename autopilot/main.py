@@ -56,6 +56,8 @@ from clitools import fail, parse_param_sets, run_app
 from mavlink_dialect.lockstep import WAIT_POLICIES, WaitPolicy
 
 SIM_BASE_PORT = 4560
+GROUND_RX_SHARE = 0.05  # of the wall clock, per ground link (RxBudget)
+GROUND_RX_BURST_S = 0.01
 SENSOR_SILENCE_S = 0.3  # wall time without a sensor sample before the data counts as lost
 SILENT_HEARTBEAT_S = 1.0  # PX4's heartbeat interval, kept on the wall clock while the data is lost
 AIDS = {"mocap": 0, "gps": 1}
@@ -111,6 +113,36 @@ class LoopTimer:
             import json
 
             self.path.write_text(json.dumps(self.report(), indent=2) + "\n")
+
+
+class RxBudget:
+    """How much wall time one ground link may spend reading and handling what arrives: a token
+    bucket refilled at `GROUND_RX_SHARE` of the wall clock, at most `GROUND_RX_BURST_S` saved up.
+    Ground stations send tens to hundreds of frames a second, which never reach it; a flood does,
+    and then what it sent beyond the budget waits in the socket until the kernel drops it, instead
+    of taking the CPU the flight (and in lockstep the simulator) needs. Measured by
+    bench/bench_flood.py. A process-shell policy: the sans-IO links handle whatever they are given."""
+
+    def __init__(self, share: float | None = None, burst_s: float | None = None):
+        self.share = GROUND_RX_SHARE if share is None else share
+        self.burst_s = GROUND_RX_BURST_S if burst_s is None else burst_s
+        self.tokens_s = self.burst_s
+        self._last = time.perf_counter()
+        self.throttled = 0  # times the budget ran out (frames may have been waiting)
+
+    def refill(self) -> None:
+        now = time.perf_counter()
+        self.tokens_s = min(self.burst_s, self.tokens_s + (now - self._last) * self.share)
+        self._last = now
+
+    def left(self) -> bool:
+        if self.tokens_s > 0.0:
+            return True
+        self.throttled += 1
+        return False
+
+    def spend(self, seconds: float) -> None:
+        self.tokens_s -= seconds
 
 
 class Recorder:
@@ -369,9 +401,14 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
 
     next_ground_us = [0]
 
+    budgets = {id(lk): RxBudget() for lk, _, _ in links}
+
     def service_ground(now_us: int, silent: bool = False, heartbeat: bool = True) -> None:
         for link, sock, remote in links:
-            while True:
+            budget = budgets[id(link)]
+            budget.refill()
+            while budget.left():
+                t0 = time.perf_counter()
                 try:
                     data, addr = sock.recvfrom(65536)
                 except (BlockingIOError, InterruptedError):
@@ -379,6 +416,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
                 except OSError:
                     break
                 vehicle.ground.receive(link, data, now_us)
+                budget.spend(time.perf_counter() - t0)
         signing.set_unix_time(time.time())
         for link, data in vehicle.ground.poll(now_us, silent, heartbeat).items():
             for lk, sock, remote in links:
@@ -491,7 +529,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
             sock.close()
             st = lk.codec.stats()
             log(f"ground link {lk.name}: {lk.received} messages, {st['bad_frames']} bad frames "
-                f"({st['bad_bytes']} bytes) skipped")
+                f"({st['bad_bytes']} bytes) skipped, receive budget ran out {budgets[id(lk)].throttled} times")
         if link is not None:
             st = link.stats
             log(f"{st.sensor_samples} sensor samples, {st.actuator_replies} actuator replies, "

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 import subprocess
 import sys
 import tempfile
@@ -195,6 +196,25 @@ class Ground:
                 return m.type
         raise RuntimeError("mission upload timed out")
 
+    def positions_raw(self, sensor_s: float, timeout_s: float = 600.0):
+        """As `positions`, read off the socket with `local_positions` (the other messages skipped
+        unparsed). Returns (samples, wall seconds taken)."""
+        sock = self.conn.port
+        sock.setblocking(True)
+        sock.settimeout(0.5)
+        out: list[tuple[float, float, float, float]] = []
+        w0 = time.perf_counter()
+        while time.perf_counter() - w0 < timeout_s:
+            try:
+                data = sock.recv(65536)
+            except OSError:
+                continue
+            out += local_positions(data, self.sysid)
+            if out and out[-1][0] - out[0][0] >= sensor_s:
+                break
+        sock.setblocking(False)
+        return out, time.perf_counter() - w0
+
     def positions(self, sensor_s: float, timeout_s: float = 600.0) -> list[tuple[float, float, float, float]]:
         """(t_s, n, e, d) of LOCAL_POSITION_NED for `sensor_s` seconds of the vehicle's clock."""
         out: list[tuple[float, float, float, float]] = []
@@ -207,6 +227,28 @@ class Ground:
             if out[-1][0] - out[0][0] >= sensor_s:
                 break
         return out
+
+
+LOCAL_POSITION_NED = struct.Struct("<I6f")
+
+
+def local_positions(data: bytes, sysid: int) -> list[tuple[float, float, float, float]]:
+    """(t_s, n, e, d) of every LOCAL_POSITION_NED frame in a datagram from `sysid`, read straight off
+    the MAVLink 2 header (no CRC check, no other message decoded): the measuring side of a flood
+    benchmark must not spend the CPU the vehicle is being measured for on the vehicle's replies."""
+    out, pos, n = [], 0, len(data)
+    while pos + 12 <= n:
+        if data[pos] != 0xFD:
+            pos += 1
+            continue
+        size = 12 + data[pos + 1] + (13 if data[pos + 2] & 1 else 0)
+        mid = data[pos + 7] | (data[pos + 8] << 8) | (data[pos + 9] << 16)
+        if mid == 32 and data[pos + 5] == sysid:
+            payload = data[pos + 10:pos + 10 + data[pos + 1]].ljust(LOCAL_POSITION_NED.size, b"\0")
+            t, x, y, z, *_ = LOCAL_POSITION_NED.unpack(payload[:LOCAL_POSITION_NED.size])
+            out.append((t * 1e-3, x, y, z))
+        pos += size
+    return out
 
 
 def hover_error_m(samples, ref=None) -> float:

@@ -1,15 +1,18 @@
 """Benchmark: a flood of ground frames against a hovering vehicle in lockstep, side by side with
 the same hover unflooded.
 
-    python bench/bench_flood.py [--rate 20000] [--window-s 20] [--instance I]
+    python bench/bench_flood.py [--rate 20000] [--window-s 60] [--instance I]
 
 The vehicle takes off to 2 m (amv-plant + amv-autopilot, --lockstep-max) and hovers; three
-windows of the same wall length follow: unflooded, flooded, unflooded. The flood (a separate
-process) sends `--rate` frames per second, split over both ground ports: HEARTBEATs and PINGs of a
-second ground station, PARAM_REQUEST_READs, REQUEST_MESSAGE commands and damaged frames. For each
-window it prints the lockstep speed (sensor seconds per wall second, from LOCAL_POSITION_NED
-time stamps) and the hover error (largest distance from the window's first position), and the
-flooded window's ratios to the mean of the unflooded ones against the 20 % target.
+windows of the same sensor-time length follow (`--window-s` of the vehicle's clock, so the hover
+errors compare like with like): unflooded, flooded, unflooded. The flood (a separate process)
+sends `--rate` frames per second, split over both ground ports: HEARTBEATs and PINGs of a second
+ground station, PARAM_REQUEST_READs, REQUEST_MESSAGE commands and damaged frames. For each window
+it prints the lockstep speed (sensor seconds per wall second, from LOCAL_POSITION_NED time stamps)
+and the hover error (largest distance from the window's first position), and the flooded window's
+ratios to the mean of the unflooded ones against the 20 % target. The measuring side reads only
+LOCAL_POSITION_NED off its socket (`_stack.local_positions`), so the vehicle's answers to the flood
+do not cost the measurement the CPU it measures.
 """
 
 from __future__ import annotations
@@ -75,15 +78,9 @@ def flood(ports: tuple[int, ...], rate_hz: float, sysid: int, stop, counter) -> 
     s.close()
 
 
-def window(gs, wall_s: float):
-    """(lockstep speed, hover error m, samples) over `wall_s` seconds of wall time."""
-    samples = []
-    w0 = time.perf_counter()
-    while time.perf_counter() - w0 < wall_s:
-        m = gs.recv(0.5)
-        if m is not None and m.get_type() == "LOCAL_POSITION_NED":
-            samples.append((m.time_boot_ms * 1e-3, m.x, m.y, m.z))
-    wall = time.perf_counter() - w0
+def window(gs, sensor_s: float):
+    """(lockstep speed, hover error m, samples) over `sensor_s` seconds of the vehicle's clock."""
+    samples, wall = gs.positions_raw(sensor_s)
     if len(samples) < 2:
         return 0.0, float("nan"), samples
     return (samples[-1][0] - samples[0][0]) / wall, hover_error_m(samples), samples
@@ -92,13 +89,13 @@ def window(gs, wall_s: float):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rate", type=float, default=20000.0, help="flood frames per second (both ports together)")
-    ap.add_argument("--window-s", type=float, default=20.0, help="wall seconds per window")
+    ap.add_argument("--window-s", type=float, default=60.0, help="sensor seconds per window")
     ap.add_argument("--instance", type=int, default=2)
     a = ap.parse_args()
     with Stack(a.instance, lockstep_max=True, autopilot_args=["--speed-factor", "30"]) as st:
         gs = st.ground()
         gs.take_off(2.0)
-        window(gs, 3.0)  # settle
+        window(gs, 10.0)  # settle
         rows = []
         for name in ("unflooded", "flooded", "unflooded"):
             proc = None
@@ -107,17 +104,19 @@ def main() -> None:
                 proc = mp.Process(target=flood, args=((14580 + a.instance, 18570 + a.instance), a.rate, gs.sysid,
                                                       stop, counter))
                 proc.start()
+            w0 = time.perf_counter()
             speed, err, _ = window(gs, a.window_s)
+            wall = time.perf_counter() - w0
             sent = 0
             if proc is not None:
                 stop.set()
                 proc.join()
                 sent = counter.value
-            rows.append((name, speed, err, sent))
+            rows.append((name, speed, err, sent / wall))
         alive, tracebacks = st.alive(), st.tracebacks()
     print(f"{'window':10s} {'lockstep x':>10s} {'hover err mm':>12s} {'frames/s':>9s}")
-    for name, speed, err, sent in rows:
-        print(f"{name:10s} {speed:10.2f} {err * 1e3:12.2f} {sent / a.window_s:9.0f}")
+    for name, speed, err, rate in rows:
+        print(f"{name:10s} {speed:10.2f} {err * 1e3:12.2f} {rate:9.0f}")
     base_speed = (rows[0][1] + rows[2][1]) / 2
     base_err = (rows[0][2] + rows[2][2]) / 2
     rs, re_ = rows[1][1] / base_speed, rows[1][2] / base_err

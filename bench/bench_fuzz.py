@@ -16,8 +16,8 @@ Ground frames that may legitimately change the vehicle (PARAM_SET, MISSION_CLEAR
 actions, signing, file writes, ...) are addressed to another system (77), so the vehicle must
 ignore them; every other message, and the read-only commands, are addressed to the vehicle.
 Printed per target: frames sent, process exits, tracebacks (unhandled exceptions) in the
-process output, handler exceptions the autopilot contained and reported ("rejected ..."
-STATUSTEXTs), and for the hover: parameters and mission items changed, hover drift fuzzed vs
+process output, handler exceptions the autopilot contained and reported ("Internal error in ..."
+STATUSTEXTs, autopilot.incidents), and for the hover: parameters and mission items changed, hover drift fuzzed vs
 unfuzzed (the same window length, flown just before).
 """
 
@@ -192,7 +192,7 @@ def run_ground(a) -> dict:
             t.join()
         after = [hover_error_m(gs.positions(a.hover_s))]
         params1, mission1 = snapshot_params(gs), snapshot_mission(gs)
-        rejected = [t for t in gs.texts[texts_before:] if t.startswith("rejected")]
+        rejected = [t for t in gs.texts[texts_before:] if t.startswith("Internal error in")]
         changed = sorted(k for k in set(params0) | set(params1)
                          if not (params0.get(k) == params1.get(k) or (params0.get(k) != params0.get(k)
                                                                        and params1.get(k) != params1.get(k))))
@@ -344,7 +344,7 @@ def main() -> None:
     ap.add_argument("--instance", type=int, default=2, help="hover stack instance (plant I+1, sim link I+2)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--hover-s", type=float, default=10.0, help="sensor seconds per hover-drift window")
-    ap.add_argument("--rate", type=float, default=3000.0, help="ground frames per second per port")
+    ap.add_argument("--rate", type=float, default=1500.0, help="ground frames per second per port (the autopilot's receive budget, autopilot/main.py RxBudget, takes them all at this rate)")
     ap.add_argument("--only", default="plant,simlink,api,gcs")
     a = ap.parse_args()
     a.only = set(a.only.split(","))

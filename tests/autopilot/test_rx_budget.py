@@ -1,0 +1,25 @@
+"""The autopilot process's ground receive budget (autopilot/main.py RxBudget): what a flood may cost."""
+
+from __future__ import annotations
+
+from autopilot.main import RxBudget
+
+
+def test_the_budget_stops_reading_when_it_is_spent_and_starts_saved_up():
+    b = RxBudget(share=0.0, burst_s=0.01)  # no refill: only the burst
+    assert b.left()
+    b.spend(0.004)
+    b.refill()
+    assert b.left()
+    b.spend(0.007)
+    b.refill()
+    assert not b.left() and b.throttled == 1
+
+
+def test_the_budget_refills_at_its_share_of_the_wall_clock_up_to_the_burst():
+    b = RxBudget(share=1.0, burst_s=0.01)  # a whole core: it is never exhausted for long
+    b.spend(1.0)
+    assert not b.left()
+    b._last -= 2.0  # two seconds later (the clock moved, not the test)
+    b.refill()
+    assert b.left() and b.tokens_s == 0.01  # capped at the burst
