@@ -26,6 +26,7 @@ from autopilot.core import FlightCore
 from autopilot.failsafe import Failsafes
 from autopilot.geo import LocalOrigin
 from autopilot.geofence import Geofence
+from autopilot.health_checks import Context, HealthChecks, Report
 from autopilot.land_detector import LandDetector
 from autopilot.modes.base import ACCEPTED, Events, FlightMode, Result
 from autopilot.modes.descend import DescendMode
@@ -86,6 +87,10 @@ class Commander:
         self._landed_since: int | None = None
         self._now_us = 0
         self._last_update_us: int | None = None
+        # PX4's HealthAndArmingChecks (autopilot.health_checks); the vehicle gives it the failure
+        # injection and the GPS fix (`gps_fix`: () -> health_checks.GpsFix | None).
+        self.health = HealthChecks(params)
+        self.gps_fix = lambda: None
 
     # -- state the links report -------------------------------------------------------------
     @property
@@ -136,17 +141,16 @@ class Commander:
             return R.MAV_LANDED_STATE_ON_GROUND
         return self.mode.landed_phase() or R.MAV_LANDED_STATE_IN_AIR
 
+    def checks(self, now_us: int | None = None) -> Report:
+        """The health and arming checks now (run at most once per cycle time)."""
+        t = self.core.time_us if now_us is None else now_us
+        ctx = Context(self.core, self.armed, self.landed, self.origin, t, self.gps_fix())
+        return self.health.run(ctx, self.position_invalid)
+
     def prearm_problems(self) -> list[str]:
-        """Why arming would be refused now (empty: SYS_STATUS reports PREARM_CHECK healthy)."""
-        out = []
-        if self.core.link_lost is not None:
-            out.append(f"sensor data lost: {self.core.link_lost}")
-        problem = self.core.estimator_health().problem  # names the missing aid
-        if problem or not self.core.state_valid:
-            out.append(problem or "no valid position estimate")
-        if self.origin is None:
-            out.append("no global position origin yet")
-        return out
+        """Why arming would be refused now, first the most basic (empty: SYS_STATUS reports
+        PREARM_CHECK healthy): the failures of the health and arming checks."""
+        return list(self.checks().arming_failures)
 
     def ee_position(self) -> tuple[float, float, float] | None:
         return self.core.ee_position_ned()

@@ -611,6 +611,13 @@ class FlightCore:
     def state_valid(self) -> bool:
         return self.bus.state is not None
 
+    def joint_reference(self) -> tuple[float, float] | None:
+        """Where the servos are told to hold the joints now (the disarmed hold or the last reference)."""
+        j = self.joint
+        if j.hold_q is not None:
+            return j.hold_q
+        return j.last_ref_q if self.armed else None
+
     def ee_position_ned(self) -> tuple[float, float, float] | None:
         """The end-effector position from the state estimate and the joint readings (NED m)."""
         st, js = self.bus.state, self.bus.joints

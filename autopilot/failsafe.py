@@ -1,34 +1,78 @@
-"""Failsafes, checked every commander cycle in PX4's priority (PX4: commander/failsafe/).
+"""Failsafes as PX4's failsafe framework (commander/failsafe/): one table of condition -> action.
 
-1. Attitude failure detector: |roll| > FD_FAIL_R or |pitch| > FD_FAIL_P for 0.3 s (PX4's
-   FD_FAIL_R_TTRI / FD_FAIL_P_TTRI default): motors off (PX4's default action for a multicopter).
-2. Geofence (autopilot.geofence, in the air): the actual position, or with GF_PREDICT the point
-   where the vehicle would stop braking at MPC_ACC_HOR / MPC_ACC_*_MAX; GF_ACTION 0 none,
-   1 warning, 2 hold, 3 return, 4 terminate, 5 land; once per breach.
-3. Data-link loss: NAV_DLL_ACT after COM_DL_LOSS_T without a GCS heartbeat (in the air, once a
-   GCS was seen).
-4. RC loss: NAV_RCL_ACT after COM_RC_LOSS_T without MANUAL_CONTROL, once manual control was used
-   while armed; COM_RCL_EXCEPT bits 0 mission, 1 hold, 2 offboard are exempt, RTL and LAND always.
-5. Offboard loss: COM_OBL_RC_ACT after COM_OF_LOSS_T without a setpoint (in OFFBOARD).
+Every commander cycle the conditions of `RULES` are evaluated in PX4's priority order. A
+condition is a small detector here (`_<condition>`: it keeps its own timer or edge and returns
+why it has just become true, once per occurrence, or None), fed by the commander's state and the
+in-flight flags of the health checks (`autopilot.health_checks`, PX4's failsafe_flags). The row
+says which PX4 parameter chooses the action and how its values map onto the actions:
 
-Actions use NAV_DLL_ACT / NAV_RCL_ACT numbers (0 none, 1 hold, 2 return, 3 land, 5 terminate,
-6 disarm); each says what it did in a STATUSTEXT. A return or a landing is delayed as PX4 delays it
-(COM_FAIL_ACT_T, its failsafe framework): the vehicle holds first ("Failsafe activated: entering
-Hold for N seconds") and takes the action when the delay ends, unless the user selects a mode
-meanwhile (any mode command cancels it, as PX4's user-intended-mode change); hold, terminate and
-disarm act at once. Sans-IO: `update(now_us)` on the commander's clock; the commander forwards
-heartbeats, manual input, arming and mode switches.
+| condition | parameter | action |
+|---|---|---|
+| attitude failure: roll or pitch beyond FD_FAIL_R / FD_FAIL_P for 0.3 s (FD_FAIL_*_TTRI) | - | terminate (motors off) |
+| navigation failure: the mode flies on the local position and it is invalid (no aid for EST_NOAID_TOUT, eph above COM_POS_FS_EPH) | - | descend (PX4's mode fallback, at once) |
+| the local position is back while descending | - | hold |
+| actuator failure: an arm servo or joint encoder (ServoCheck, JointEncoderCheck), an injected motor failure (MotorCheck) | COM_ACT_FAIL_ACT | 0 warning, 1 hold, 2 land, 3 return, 4 terminate |
+| geofence breach (actual or, with GF_PREDICT, predicted stopping point) | GF_ACTION | 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land |
+| data-link loss: no GCS heartbeat for COM_DL_LOSS_T, once one was seen | NAV_DLL_ACT | 0 none, 1 hold, 2 return, 3 land, 5 terminate, 6 disarm |
+| RC loss: no MANUAL_CONTROL for COM_RC_LOSS_T once used armed (COM_RCL_EXCEPT exempts) | NAV_RCL_ACT | as NAV_DLL_ACT |
+| offboard loss: no setpoint for COM_OF_LOSS_T in OFFBOARD | COM_OBL_RC_ACT | 0-2, 5 hold, 3 return, 4 land, 6-7 disarm |
+
+All but the attitude failure act in the air only. An arm servo failure in flight also ends an
+end-effector task first (the arm can no longer do it; the body holds where it is), whatever the
+action. A return or a landing is delayed as PX4 delays it (COM_FAIL_ACT_T): the vehicle holds
+first ("Failsafe activated: entering Hold for N seconds") and takes the action when the delay ends,
+unless the user selects a mode meanwhile (PX4's user-intended-mode change); the other actions act
+at once. Each action says what it did in a STATUSTEXT. Sans-IO: `update(now_us)` on the commander's
+clock; the commander forwards heartbeats, manual input, arming and mode switches.
+
+The low-battery failsafe (COM_LOW_BAT_ACT) is not in the table: the battery here is a reported
+model that drains with the time since boot, not a plant quantity a flight could run out of.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 from mavlink_dialect import mavlink as R
 
 TILT_TRIGGER_US = 300_000  # PX4's FD_FAIL_R_TTRI / FD_FAIL_P_TTRI default
-GF_ACTIONS = {2: 1, 3: 2, 4: 5, 5: 3}  # GF_ACTION -> failsafe action (2 hold, 3 return, 4 terminate, 5 land)
-OBL_ACTIONS = {0: 1, 1: 1, 2: 1, 3: 2, 4: 3, 5: 1, 6: 6, 7: 6}  # COM_OBL_RC_ACT -> action (no RC here: 0..2 hold)
+
+# Actions (NAV_DLL_ACT numbering where PX4 has one; WARN and DESCEND are this table's)
+WARN, NONE, HOLD, RETURN, LAND, DESCEND, TERMINATE, DISARM = -1, 0, 1, 2, 3, 4, 5, 6
+ACTION_NAMES = {WARN: "warning", NONE: "none", HOLD: "hold", RETURN: "return", LAND: "land", DESCEND: "descend",
+                TERMINATE: "terminate", DISARM: "disarm"}
+DLL_ACTIONS = {0: NONE, 1: HOLD, 2: RETURN, 3: LAND, 5: TERMINATE, 6: DISARM}  # NAV_DLL_ACT, NAV_RCL_ACT
+GF_ACTIONS = {0: NONE, 1: WARN, 2: HOLD, 3: RETURN, 4: TERMINATE, 5: LAND}  # GF_ACTION
+OBL_ACTIONS = {0: HOLD, 1: HOLD, 2: HOLD, 3: RETURN, 4: LAND, 5: HOLD, 6: DISARM, 7: DISARM}  # COM_OBL_RC_ACT (no RC)
+ACT_FAIL_ACTIONS = {0: WARN, 1: HOLD, 2: LAND, 3: RETURN, 4: TERMINATE}  # COM_ACT_FAIL_ACT
+
+
+class Rule(NamedTuple):
+    condition: str  # the detector `Failsafes._<condition>`
+    param: str | None  # the PX4 parameter that chooses the action (None: `fixed`)
+    actions: dict[int, int] | None  # parameter value -> action
+    fixed: int = NONE  # the action without a parameter, or for a value not in `actions`
+    in_air_only: bool = True
+
+
+RULES: tuple[Rule, ...] = (  # PX4's priority: the first rule that acts ends the cycle's evaluation
+    Rule("attitude_failure", None, None, TERMINATE, in_air_only=False),
+    Rule("navigation_failure", None, None, DESCEND),
+    Rule("position_regained", None, None, HOLD),
+    Rule("actuator_failure", "COM_ACT_FAIL_ACT", ACT_FAIL_ACTIONS, WARN),
+    Rule("geofence", "GF_ACTION", GF_ACTIONS, HOLD),
+    Rule("data_link_loss", "NAV_DLL_ACT", DLL_ACTIONS, NONE),
+    Rule("rc_loss", "NAV_RCL_ACT", DLL_ACTIONS, NONE, in_air_only=False),
+    Rule("offboard_loss", "COM_OBL_RC_ACT", OBL_ACTIONS, HOLD, in_air_only=False),
+)
+
+
+def rule_action(rule: Rule, params) -> int:
+    """The action a rule takes with the current parameters."""
+    if rule.param is None:
+        return rule.fixed
+    return rule.actions.get(int(params[rule.param]), rule.fixed)
 
 
 class Failsafes:
@@ -40,8 +84,10 @@ class Failsafes:
         self.manual_used_armed = False
         self.rc_lost = False
         self.fence_breached = False
+        self.actuator_failed = False
         self.tilt_since: int | None = None
         self.pending: tuple[int, int, str] | None = None  # (due_us, action, why): a delayed return or landing
+        self.report = None  # the health checks' report of this cycle
         self._acting = False
 
     # -- inputs ------------------------------------------------------------------------------
@@ -62,6 +108,7 @@ class Failsafes:
         self.active = False
         self.manual_used_armed = manual_fresh
         self.pending = None
+        self.actuator_failed = False
 
     def mode_switched(self) -> None:
         """A mode was selected: by the user (or a mode of its own), not by a failsafe: a delayed
@@ -71,114 +118,157 @@ class Failsafes:
 
     # -- the periodic part -------------------------------------------------------------------
     def update(self, now_us: int) -> None:
-        c, p = self.c, self.c.params
-        st = c.core.bus.state
-        if c.armed and st is not None and self._attitude_failure(now_us, st):
-            return
-        self._navigation_failure(now_us)
+        c = self.c
+        self.report = c.checks(now_us)
         if self.pending is not None:
             due, act, why = self.pending
             if not c.armed or c.landed:
                 self.pending = None
-            elif now_us >= due:
+            elif now_us - due >= 0:
                 self.pending = None
                 self._take(now_us, act, why)
-        if c.armed and not c.landed and st is not None:
-            self._geofence(now_us, st)
-        if c.armed and not c.landed and self.gcs_last_us is not None and not self.gcs_lost \
-                and now_us - self.gcs_last_us > p["COM_DL_LOSS_T"] * 1e6:
-            self.gcs_lost = True
-            c.say(R.MAV_SEVERITY_CRITICAL, "Data link lost")
-            self.act(now_us, int(p["NAV_DLL_ACT"]), "data link loss")
-        if c.armed and self.manual_used_armed and not self.rc_lost and c.manual is not None \
-                and not c.manual_fresh(now_us):
-            self.rc_lost = True
-            c.say(R.MAV_SEVERITY_CRITICAL, "Manual control lost")
-            if not c.landed and not self._rc_loss_exempt():
-                self.act(now_us, int(p["NAV_RCL_ACT"]), "manual control loss")
-        if c.nav == "OFFBOARD" and c.armed and not c.modes["OFFBOARD"].fresh(now_us):
-            c.say(R.MAV_SEVERITY_CRITICAL, "Offboard signal lost")
-            self.act(now_us, OBL_ACTIONS.get(int(p["COM_OBL_RC_ACT"]), 1), "offboard loss", force=True)
+        for rule in RULES:
+            if not c.armed or (rule.in_air_only and c.landed):
+                if rule.condition == "attitude_failure":
+                    self.tilt_since = None
+                continue
+            why = getattr(self, "_" + rule.condition)(now_us)
+            if why is None:
+                continue
+            if self.act(now_us, rule_action(rule, c.params), why, rule) and rule.condition == "attitude_failure":
+                return
 
-    def _attitude_failure(self, now_us: int, st) -> bool:
-        p = self.c.params
+    # -- the conditions: why each has just become true (None: it has not) ---------------------
+    def _attitude_failure(self, now_us: int) -> str | None:
+        c, p = self.c, self.c.params
+        st = c.core.bus.state
+        if st is None:
+            return None
         r_lim, p_lim = math.radians(p["FD_FAIL_R"]), math.radians(p["FD_FAIL_P"])
         if not ((r_lim > 0 and abs(st.roll_rad) > r_lim) or (p_lim > 0 and abs(st.pitch_rad) > p_lim)):
             self.tilt_since = None
-            return False
+            return None
         if self.tilt_since is None:
             self.tilt_since = now_us
-            return False
+            return None
         if now_us - self.tilt_since <= TILT_TRIGGER_US:
-            return False
-        self.c.core.disarm()
-        self.active = True
-        self.c.say(R.MAV_SEVERITY_EMERGENCY, "Attitude failure detected: motors off")
-        self.c.events.mode_changed = True
-        return True
+            return None
+        return "attitude failure"
 
-    def _navigation_failure(self, now_us: int) -> None:
-        """PX4's mode fallback for a mode that flies on the local position when there is none: Hold,
-        Return and Land need it, so Descend (level, height only, landing) is what is left, at once.
-        When the position is back, hold there (PX4 would resume the mode the user had chosen; an
-        aerial manipulator's task needs the user to decide again)."""
+    def _navigation_failure(self, now_us: int) -> str | None:
+        """The mode flies on the local position and it is invalid (the health checks' flag)."""
         c = self.c
-        if not c.armed or c.landed or not c.core.state_valid:
-            return  # (no estimate yet at all: an in-air start before its first sample)
-        uses_position = c.flies_on_position()
-        why = c.position_invalid(now_us) if uses_position or c.nav == "DESCEND" else None
-        if uses_position and why is not None:
-            c.say(R.MAV_SEVERITY_CRITICAL, f"Navigation failure: {why}")
-            c.say(R.MAV_SEVERITY_CRITICAL, "Failsafe (navigation failure): autopilot disengaged, descending")
-            self.active = True
-            self.pending = None
-            self._take(now_us, 4, "navigation failure", quiet=True)
-        elif c.nav == "DESCEND" and why is None:
-            c.say(R.MAV_SEVERITY_INFO, "Position estimate regained: holding position")
-            self._take(now_us, 1, "position regained", quiet=True)
+        if not c.core.state_valid or not c.flies_on_position():
+            return None  # (no estimate yet at all: an in-air start before its first sample)
+        why = self.report.flags.get("local_position_invalid")
+        if why is None:
+            return None
+        c.say(R.MAV_SEVERITY_CRITICAL, f"Navigation failure: {why}")
+        return "navigation failure"
 
-    def _rc_loss_exempt(self) -> bool:
-        bits, nav = int(self.c.params["COM_RCL_EXCEPT"]), self.c.nav
-        return (nav in ("RTL", "LAND") or (nav == "MISSION" and bits & 1) or (nav == "LOITER" and bits & 2)
-                or (nav == "OFFBOARD" and bits & 4))
+    def _position_regained(self, now_us: int) -> str | None:
+        """While descending for want of a position: it is back. Hold there (PX4 would resume the
+        mode the user had chosen; an aerial manipulator's task needs the user to decide again)."""
+        if self.c.nav != "DESCEND" or "local_position_invalid" in self.report.flags:
+            return None
+        self.c.say(R.MAV_SEVERITY_INFO, "Position estimate regained: holding position")
+        return "position regained"
 
-    def _geofence(self, now_us: int, st) -> None:
-        p = self.c.params
+    def _actuator_failure(self, now_us: int) -> str | None:
+        c = self.c
+        flags = self.report.flags
+        why = flags.get("servo_failure")
+        motor = flags.get("fd_motor_failure")
+        if why is None and motor is None:
+            if self.actuator_failed:
+                self.actuator_failed = False
+                c.say(R.MAV_SEVERITY_INFO, "Actuators healthy again")
+            return None
+        if self.actuator_failed:
+            return None
+        self.actuator_failed = True
+        if why is not None:
+            c.say(R.MAV_SEVERITY_CRITICAL, f"Arm servo failure: {why}")
+            if c.core.bus.ee_target is not None:  # the arm cannot do the task any more
+                c.say(R.MAV_SEVERITY_WARNING, "End-effector task ended: holding position")
+                c.hold(now_us)
+            return "arm servo failure"
+        c.say(R.MAV_SEVERITY_CRITICAL, f"Motor failure: {motor}")
+        return "motor failure"
+
+    def _geofence(self, now_us: int) -> str | None:
+        c, p = self.c, self.c.params
+        st = c.core.bus.state
+        if st is None:
+            return None
         point = st.pos_ned_m
         if int(p["GF_PREDICT"]):
             vx, vy, vz = st.vel_ned_m_s
             k = 0.5 * math.hypot(vx, vy) / p["MPC_ACC_HOR"]
             kz = 0.5 * abs(vz) / min(p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"])
             point = (point[0] + vx * k, point[1] + vy * k, point[2] + vz * kz)
-        reason = self.c.geofence_violation(point)
+        reason = c.geofence_violation(point)
         if reason is None:
             self.fence_breached = False
-            return
+            return None
         if self.fence_breached:
-            return
+            return None
         self.fence_breached = True
-        act = int(p["GF_ACTION"])
-        if act == 0:
-            return
-        self.c.say(R.MAV_SEVERITY_CRITICAL, f"Geofence violation: {reason}")
-        if act != 1:
-            self.act(now_us, GF_ACTIONS.get(act, 1), "geofence", force=True)
+        if int(p["GF_ACTION"]) != 0:
+            c.say(R.MAV_SEVERITY_CRITICAL, f"Geofence violation: {reason}")
+        return "geofence"
 
-    def act(self, now_us: int, act: int, why: str, force: bool = False) -> None:
-        """Take action `act` (NAV_DLL_ACT numbering); 0 does nothing unless `force` (then: hold).
-        A return or a landing waits COM_FAIL_ACT_T in hold first."""
-        if act == 0 and not force:
-            return
+    def _data_link_loss(self, now_us: int) -> str | None:
+        c = self.c
+        if self.gcs_last_us is None or self.gcs_lost or now_us - self.gcs_last_us <= c.params["COM_DL_LOSS_T"] * 1e6:
+            return None
+        self.gcs_lost = True
+        c.say(R.MAV_SEVERITY_CRITICAL, "Data link lost")
+        return "data link loss"
+
+    def _rc_loss(self, now_us: int) -> str | None:
+        c = self.c
+        if not self.manual_used_armed or self.rc_lost or c.manual is None or c.manual_fresh(now_us):
+            return None
+        self.rc_lost = True
+        c.say(R.MAV_SEVERITY_CRITICAL, "Manual control lost")
+        return None if c.landed or self._rc_loss_exempt() else "manual control loss"
+
+    def _offboard_loss(self, now_us: int) -> str | None:
+        c = self.c
+        if c.nav != "OFFBOARD" or c.modes["OFFBOARD"].fresh(now_us):
+            return None
+        c.say(R.MAV_SEVERITY_CRITICAL, "Offboard signal lost")
+        return "offboard loss"
+
+    def _rc_loss_exempt(self) -> bool:
+        bits, nav = int(self.c.params["COM_RCL_EXCEPT"]), self.c.nav
+        return (nav in ("RTL", "LAND", "DESCEND") or (nav == "MISSION" and bits & 1) or (nav == "LOITER" and bits & 2)
+                or (nav == "OFFBOARD" and bits & 4))
+
+    # -- the actions -------------------------------------------------------------------------
+    def act(self, now_us: int, act: int, why: str, rule: Rule | None = None) -> bool:
+        """Take action `act`; NONE and WARN do nothing more (the condition has said what it saw).
+        A return or a landing waits COM_FAIL_ACT_T in hold first. True when the vehicle acted."""
+        if act in (NONE, WARN):
+            return False
         self.active = True
+        if rule is not None and rule.condition in ("navigation_failure", "position_regained"):
+            self.pending = None  # a mode fallback replaces a delayed action
+            if rule.condition == "navigation_failure":
+                self.c.say(R.MAV_SEVERITY_CRITICAL, f"Failsafe ({why}): autopilot disengaged, descending")
+            self._take(now_us, act, why, quiet=True)
+            return True
         delay_s = self.c.params["COM_FAIL_ACT_T"]
-        if act in (2, 3) and delay_s > 0.1:
+        if act in (RETURN, LAND) and delay_s > 0.1:
             if self.pending is None:
                 self.pending = (now_us + int(delay_s * 1e6), act, why)
-                self._take(now_us, 1, why, quiet=True)
+                self._take(now_us, HOLD, why, quiet=True)
                 self.c.say(R.MAV_SEVERITY_CRITICAL,
                            f"Failsafe activated: entering Hold for {int(delay_s + 0.5)} seconds")
-            return
+            return True
         self._take(now_us, act, why)
+        return True
 
     def _take(self, now_us: int, act: int, why: str, quiet: bool = False) -> None:
         self._acting = True
@@ -189,16 +279,20 @@ class Failsafes:
 
     def _do(self, now_us: int, act: int, why: str, quiet: bool) -> None:
         c = self.c
-        if act in (5, 6):
+        if why == "attitude failure":
             c.core.disarm()
-            c.say(R.MAV_SEVERITY_CRITICAL, f"Failsafe ({why}): {'terminating' if act == 5 else 'disarming'}")
+            c.say(R.MAV_SEVERITY_EMERGENCY, "Attitude failure detected: motors off")
             c.events.mode_changed = True
-        elif act == 2 and c.rtl(now_us).result == R.MAV_RESULT_ACCEPTED:
+        elif act in (TERMINATE, DISARM):
+            c.core.disarm()
+            c.say(R.MAV_SEVERITY_CRITICAL, f"Failsafe ({why}): {'terminating' if act == TERMINATE else 'disarming'}")
+            c.events.mode_changed = True
+        elif act == RETURN and c.rtl(now_us).result == R.MAV_RESULT_ACCEPTED:
             c.say(R.MAV_SEVERITY_WARNING, f"Failsafe ({why}): returning")
-        elif act == 3:
+        elif act == LAND:
             c.land(now_us)
             c.say(R.MAV_SEVERITY_WARNING, f"Failsafe ({why}): landing")
-        elif act == 4:  # Descend (no position: PX4's fallback; not a NAV_DLL_ACT value)
+        elif act == DESCEND:
             c.switch("DESCEND", now_us)
         else:
             c.hold(now_us)

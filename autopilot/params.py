@@ -71,6 +71,7 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("AM_STOW_Q1", 0.0, "rad", -2.0, 2.0, "Joint 1 angle held from arming until an EE task", "arm"),
     _f("AM_STOW_Q2", 0.0, "rad", -2.0, 2.0, "Joint 2 angle held from arming until an EE task", "arm"),
     _f("AM_Q_RATE", 1.0, "rad/s", 0.05, 10, "Peak joint speed of stow / joint-target motions", "arm"),
+    _f("AM_SERVO_ERR", 0.3, "rad", 0.01, 3.14, "A joint this far from its reference for 0.5 s: servo failure", "arm"),
     _f("AM_Q_MIN_RAD", -2.0, "rad", -3.14, 0.0, "Joint angle lower limit", "arm"),
     _f("AM_Q_MAX_RAD", 2.0, "rad", 0.0, 3.14, "Joint angle upper limit", "arm"),
     # Attitude loop, eq. (15) roll/pitch PD and eq. (16) yaw PID, series form.
@@ -184,6 +185,16 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("GF_MAX_VER_DIST", 0.0, "m", 0, 10000, "Geofence: max altitude above home (0 = off)", "commander"),
     _i("GF_PREDICT", 0, "", 0, 1, "Geofence: act on the predicted stopping point, not the position", "commander"),
     _f("COM_POS_FS_EPH", 5.0, "m", 0.0, 1000, "Horizontal accuracy beyond which the position is invalid", "commander"),
+    # Pre-arm estimator checks (PX4's COM_ARM_EKF_*: the largest low-passed innovation test ratio allowed
+    # before arming; COM_ARM_EKF_AB here in m/s^2 at rest, PX4's is the delta-velocity bias per EKF step).
+    _f("COM_ARM_EKF_POS", 0.5, "", 0.1, 1.0, "Pre-arm: horizontal position innovation test ratio limit", "commander"),
+    _f("COM_ARM_EKF_VEL", 0.5, "", 0.1, 1.0, "Pre-arm: velocity innovation test ratio limit", "commander"),
+    _f("COM_ARM_EKF_HGT", 1.0, "", 0.1, 1.0, "Pre-arm: height innovation test ratio limit", "commander"),
+    _f("COM_ARM_EKF_YAW", 0.5, "", 0.1, 1.0, "Pre-arm: heading innovation test ratio limit", "commander"),
+    _f("COM_ARM_EKF_AB", 0.4, "m/s^2", 0.01, 5.0, "Pre-arm: accelerometer bias (specific force vs gravity at rest)",
+       "commander"),
+    _i("COM_ACT_FAIL_ACT", 0, "", 0, 4, "Arm servo failure action: 0 warning, 1 hold, 2 land, 3 return, 4 terminate",
+       "commander"),
     _f("FD_FAIL_R", 60.0, "deg", 0, 180, "Failure detector: roll beyond this disarms (0 = off)", "commander"),
     _f("FD_FAIL_P", 60.0, "deg", 0, 180, "Failure detector: pitch beyond this disarms (0 = off)", "commander"),
     _f("LNDMC_TRIG_TIME", 1.0, "s", 0.1, 10, "Land detector: still with low thrust this long", "commander"),

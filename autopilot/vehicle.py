@@ -4,7 +4,8 @@ link) and ground-link bytes, and it never reads a clock (time is the sensor cloc
 
 `log_dir` is where the onboard ULogs are (served by the ground links' log and FTP services, the
 FTP root's `log` folder as in PX4 SITL); `failures` is the failure injection the sim link applies.
-While there is no valid position estimate, the reason (the missing aid, by name) is sent as a
+While it may not arm, the first failing health check (`autopilot.health_checks`: the missing aid by
+name, a sensor that times out, an accelerometer that disagrees...) is sent as a "Preflight Fail"
 STATUSTEXT each time it changes, as PX4 reports a failing preflight check.
 
 Links lost and restored (the process shell calls these; all sans-IO):
@@ -20,6 +21,7 @@ Links lost and restored (the process shell calls these; all sans-IO):
 from __future__ import annotations
 
 import math
+import re
 import time
 from pathlib import Path
 
@@ -27,6 +29,7 @@ from autopilot.commander import Commander
 from autopilot.core import FlightCore
 from autopilot.failure_injection import FailureInjector
 from autopilot.geo import LocalOrigin
+from autopilot.health_checks import GpsFix as GpsFixCheck, HealthChecks
 from autopilot.mavlink.ground import GroundLinks
 from autopilot.mavlink.mission_service import MissionServer
 from autopilot.mavlink.param_service import ParamService
@@ -68,8 +71,8 @@ class Vehicle:
         self.missions = MissionServer(system_id, component_id, validate=self._validate, on_change=self._mission_changed)
         self.navigator = Navigator(lambda: self.missions.items(0), lambda: self.missions.current_seq,
                                    self.missions.set_current, ee_items=self.ee_services)
-        self.commander = self._new_commander()
         self.failures = FailureInjector(params, seed=system_id)
+        self.commander = self._new_commander()
         self.ground = GroundLinks(self, signing)
         self.boot_us: int = 0
         self.last_gps: GpsFix | None = None
@@ -82,7 +85,10 @@ class Vehicle:
         self.reinitializations = 0
 
     def _new_commander(self) -> Commander:
-        return Commander(self.core, self.params, self.navigator, fence_items=lambda: self.missions.items(1))
+        c = Commander(self.core, self.params, self.navigator, fence_items=lambda: self.missions.items(1))
+        c.health = HealthChecks(self.params, self.failures)
+        c.gps_fix = lambda: GpsFixCheck(g.fix_type, g.satellites, g.eph_m) if (g := self.last_gps) is not None else None
+        return c
 
     # -- links lost and restored -------------------------------------------------------------
     def sensor_link_lost(self, now_us: int, why: str) -> None:
@@ -156,9 +162,11 @@ class Vehicle:
             self._check_us = now_us + PREFLIGHT_CHECK_US  # the sensors get a second to arrive
         elif now_us >= self._check_us:
             self._check_us = now_us + PREFLIGHT_CHECK_US
-            problem = self.core.estimator_health(now_us).problem
-            if problem != self._problem:
-                self._problem = problem
+            failures = [] if self.commander.armed else self.commander.checks(now_us).arming_failures
+            problem = failures[0] if failures else None
+            key = re.sub(r"[-+]?\d[\d.e+-]*", "#", problem) if problem else None  # the check, not its numbers
+            if key != self._problem:
+                self._problem = key
                 if problem:
                     self.ground.broadcast(self.ground_statustext(4, f"Preflight Fail: {problem}"))  # WARNING
 

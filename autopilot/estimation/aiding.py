@@ -19,7 +19,11 @@ innovation of each sample first and asks `decide()` what to do with it:
   that merely jumped once and then runs on consistently (a re-calibrated motion capture, a GPS
   that changed its solution) is taken after `fail_us`; garbage, whose samples disagree among
   themselves, never is. External vision allows at most `resets_in_air` resets in the air, as EKF2
-  (`_nb_ev_pos_reset_available` = 5).
+  (`_nb_ev_pos_reset_available` = 5). `reset_kind` says which it was: "jump" when the innovation
+  stayed where it jumped to (the source moved: the controllers move their setpoints with the
+  estimate, as PX4's), "drift" when it kept growing (the prediction ran away from a source that
+  agrees with itself: an IMU fault; the source is right about where the vehicle is, and the
+  setpoints stay).
 - A source that sends nothing for `timeout_us` stops being fused (EKF2: twice EV_MAX_INTERVAL for
   vision, GNSS_MAX_INTERVAL for GNSS, twice BARO_MAX_INTERVAL for the barometer).
 
@@ -44,7 +48,8 @@ EV_RESETS_IN_AIR = 5
 
 class SourceControl:
     __slots__ = ("name", "gate_sd", "timeout_us", "fail_us", "resets_in_air", "active", "time_us", "last_fuse_us",
-                 "rejected", "ratio", "resets", "resets_left", "_window_us", "_prev", "stop_reason")
+                 "rejected", "ratio", "resets", "resets_left", "_window_us", "_prev", "stop_reason", "reset_kind",
+                 "_first")
 
     def __init__(self, name: str, gate_sd: float, timeout_us: int, fail_us: int, resets_in_air: int | None = None):
         self.name = name
@@ -61,6 +66,8 @@ class SourceControl:
         self.resets_left = resets_in_air
         self._window_us: int | None = None  # first of the current run of mutually consistent rejected samples
         self._prev: tuple | None = None  # (innovation, variance) of the previous rejected sample
+        self._first: tuple | None = None  # (innovation, variance) of the first sample of the window
+        self.reset_kind = ""
         self.stop_reason = ""
 
     def start_active(self, now_us: int) -> None:
@@ -71,7 +78,7 @@ class SourceControl:
 
     def _clear(self) -> None:
         self._window_us = None
-        self._prev = None
+        self._prev = self._first = None
         self.rejected = False
 
     def stop(self, reason: str) -> None:
@@ -107,18 +114,11 @@ class SourceControl:
         self.rejected = True
         # Is this rejected sample consistent with the one before (the same offset, moving as predicted)?
         prev = self._prev
-        consistent = False
-        if prev is not None:
-            consistent = True
-            for y, s, r, yp, sp in zip(innovation, innovation_var, obs_var, prev[0], prev[1]):
-                d = y - yp
-                var = 2.0 * r + max(s - r, 0.0) + max(sp - r, 0.0)
-                if not d * d <= g2 * var:
-                    consistent = False
-                    break
+        consistent = prev is not None and self._agree(innovation, innovation_var, obs_var, prev, g2)
         self._prev = (tuple(innovation), tuple(innovation_var))
         if not consistent:
             self._window_us = now_us  # a new run of consistent samples starts here
+            self._first = self._prev
         failing = not self.active or self.last_fuse_us is None or now_us - self.last_fuse_us >= self.fail_us
         if failing and reset_allowed and now_us - self._window_us >= self.fail_us:
             budget = not in_air or self.resets_left is None or self.resets_left > 0
@@ -129,12 +129,24 @@ class SourceControl:
                 self.stop_reason = ""
                 self.last_fuse_us = now_us
                 self.resets += 1
+                self.reset_kind = "jump" if self._agree(innovation, innovation_var, obs_var, self._first, g2) \
+                    else "drift"
                 self._clear()
                 return "reset"
         if self.active and failing:  # stop, but keep judging the samples' consistency for a reset
             self.active = False
             self.stop_reason = f"fusion failing: innovation rejected for {self.rejected_for_s(now_us):.1f} s"
         return "reject"
+
+    @staticmethod
+    def _agree(innovation, innovation_var, obs_var, other, g2: float) -> bool:
+        """The innovation is within the gate of `other` (innovation, variance): against twice the
+        observation noise plus both states' variances."""
+        for y, s, r, yp, sp in zip(innovation, innovation_var, obs_var, other[0], other[1]):
+            d = y - yp
+            if not d * d <= g2 * (2.0 * r + max(s - r, 0.0) + max(sp - r, 0.0)):
+                return False
+        return True
 
     def landed(self) -> None:
         """On the ground the in-air reset budget is restored (EKF2 counts resets in the air only)."""

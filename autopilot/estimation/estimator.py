@@ -330,7 +330,7 @@ class Estimator:
         if d == "fuse":
             ax.apply_position(y, s)
         elif d == "reset":
-            self._reset_axes((None, None, z), self.r_baro, "baro_hgt")
+            self._reset_axes((None, None, z), self.r_baro, "baro_hgt", ctl["baro_hgt"].reset_kind)
 
     # -- fusion: innovation first, then the gate decides (`aiding.SourceControl`) ------------------
     def _decide(self, name: str, innovation, innovation_var, obs_var, reset_allowed: bool, in_air: bool) -> str:
@@ -359,9 +359,12 @@ class Estimator:
             yaw0 = quat_to_euler_zyx(att.q)[0]
             reset()
             dyaw = math.remainder(quat_to_euler_zyx(att.q)[0] - yaw0, 2.0 * math.pi)
-            self._reset_dyaw += dyaw
+            kind = self.ctl[name].reset_kind
+            if kind == "jump":
+                self._reset_dyaw += dyaw
             self.quat_reset_counter += 1
-            self._say(f"{name}: attitude reset onto a consistent new measurement (yaw {math.degrees(dyaw):+.1f} deg)")
+            self._say(f"{name}: attitude reset onto a consistent new measurement ({kind}, yaw "
+                      f"{math.degrees(dyaw):+.1f} deg)")
 
     def _position_aid(self, name: str, z, r_var: float, reset_allowed: bool) -> None:
         x, y, zz = self.axes
@@ -376,7 +379,7 @@ class Estimator:
             zz.apply_position(yz, sz)
             self._aid_us = self._time_us
         elif d == "reset":
-            self._reset_axes(z, r_var, name)
+            self._reset_axes(z, r_var, name, self.ctl[name].reset_kind)
             self._aid_us = self._time_us
 
     def _report_position(self, name: str, z, r_var: float) -> None:
@@ -401,18 +404,21 @@ class Estimator:
                 ax.reset_velocity(v, r_var)
             self._say(f"{name}: velocity reset onto a consistent new measurement")
 
-    def _reset_axes(self, z, r_var: float, name: str) -> None:
-        """Reset the position (the axes given; None keeps one) onto a measurement, noting the jump."""
+    def _reset_axes(self, z, r_var: float, name: str, kind: str) -> None:
+        """Reset the position (the axes given; None keeps one) onto a measurement. A "jump" (the
+        source moved) is noted for the setpoints to follow; after a "drift" (the prediction ran
+        away) the measurement is where the vehicle really is, and the setpoints stay."""
         jump2 = 0.0
         for i, (ax, p) in enumerate(zip(self.axes, z)):
             if p is None:
                 continue
             d = p - ax.p
             jump2 += d * d
-            self._reset_dpos[i] += d
+            if kind == "jump":
+                self._reset_dpos[i] += d
             ax.reset_position(p, r_var)
         self.pos_reset_counter += 1
-        self._say(f"{name}: position reset onto a consistent new measurement ({math.sqrt(jump2):.2f} m)")
+        self._say(f"{name}: position reset onto a consistent new measurement ({kind}, {math.sqrt(jump2):.2f} m)")
 
     # -- what the estimator knows ------------------------------------------------------------
     def attitude(self) -> AttitudeEstimate | None:

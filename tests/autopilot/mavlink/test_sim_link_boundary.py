@@ -280,3 +280,50 @@ def test_a_clock_that_starts_again_elsewhere_reinitialises_the_vehicle():
     assert any("Sensor time jumped" in t and "re-initialised (armed before" in t for t in texts), texts
     assert sim.last("HEARTBEAT").base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED == 0
     assert sim.last("LOCAL_POSITION_NED") is not None  # the streams run on the new clock
+
+
+# -- hostile streams from boot: the vehicle stays up and refuses to arm, naming the problem ---------
+
+
+def _frozen(m):
+    """Every sensor value the same, sample after sample (a stuck IMU), the clock still running."""
+    if m.get_type() == "HIL_SENSOR":
+        m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro = 0.0, 0.0, -9.80665, 0.001, 0.0, 0.0
+
+
+def _contradictory(m):
+    """The accelerometer says 10 deg of roll, the motion capture says level."""
+    if m.get_type() == "HIL_SENSOR":
+        m.yacc += 9.80665 * math.sin(math.radians(10.0))
+
+
+def _no_odometry(m):
+    if m.get_type() == "ODOMETRY":
+        m.estimator_type = M.MAV_ESTIMATOR_TYPE_NAIVE  # not motion capture: not used
+
+
+@pytest.mark.parametrize("mutate, why", [
+    (setter("HIL_SENSOR", "xacc", NAN), "no valid data from Accel/Gyro 0 (HIL_SENSOR): bad data (accel not finite)"),
+    (setter("HIL_SENSOR", "ygyro", INF), "bad data (gyro not finite)"),
+    (setter("HIL_SENSOR", "zacc", 3e38), "bad data (accel 3e+38 beyond"),
+    (setter("ODOMETRY", "x", 1e5), "motion capture (ODOMETRY): bad data (position 100000 beyond"),
+    (_frozen, "no valid data from Accel/Gyro 0 (HIL_SENSOR): stale"),
+    (_contradictory, "High Accelerometer Bias: 1."),
+    (_no_odometry, "no motion capture (ODOMETRY) received: use --aid gps or send ODOMETRY"),
+    (_no_odometry, "motion capture (ODOMETRY): no data for 2.0 s"),
+], ids=["nan", "inf", "3e38", "1e5 m jump", "frozen", "contradictory", "no odometry", "odometry stops"])
+def test_a_hostile_stream_is_refused_arming_with_a_reason_that_names_it(mutate, why):
+    sim = FakeSimulator()
+    if "received" not in why:
+        sim.step(100)  # 0.2 s of good samples first (the estimate starts), then only hostile ones
+    sim.step(1000, mutate=mutate)
+    cmd = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    mark = len(sim.got)
+    sim.vehicle.ground.receive(sim.api, sim.rx.pack(cmd), sim.link.time_us)
+    sim.step(5, mutate=mutate)
+    ack = next(m for m in sim.got[mark:] if m.get_type() == "COMMAND_ACK")
+    assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED and not sim.core.armed
+    texts = sim.texts(mark)
+    assert any(t.startswith("Arming denied: ") and why in t for t in texts), (why, texts)
+    assert any(t.startswith("Preflight Fail: ") for t in sim.texts()), "the failing check was not reported"
+    assert sim.core.incidents.contained_count == 0
