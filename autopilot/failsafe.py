@@ -9,6 +9,7 @@ says which PX4 parameter chooses the action and how its values map onto the acti
 | condition | parameter | action |
 |---|---|---|
 | attitude failure: roll or pitch beyond FD_FAIL_R / FD_FAIL_P for 0.3 s (FD_FAIL_*_TTRI) | - | terminate (motors off) |
+| attitude invalid: the IMU timed out, stale or bad (ImuCheck) for ATT_INVALID_TRIGGER_US 0.5 s | - | terminate (nothing can be flown without it: PX4's last fallback) |
 | navigation failure: the mode flies on the local position and it is invalid (no aid for EST_NOAID_TOUT, eph above COM_POS_FS_EPH) | - | descend (PX4's mode fallback, at once) |
 | the local position is back while descending | - | hold |
 | actuator failure: an arm servo or joint encoder (ServoCheck, JointEncoderCheck), an injected motor failure (MotorCheck) | COM_ACT_FAIL_ACT | 0 warning, 1 hold, 2 land, 3 return, 4 terminate |
@@ -37,6 +38,7 @@ from typing import NamedTuple
 from mavlink_dialect import mavlink as R
 
 TILT_TRIGGER_US = 300_000  # PX4's FD_FAIL_R_TTRI / FD_FAIL_P_TTRI default
+ATT_INVALID_TRIGGER_US = 500_000  # an IMU gap this long is a lost IMU, not a late sample
 
 # Actions (NAV_DLL_ACT numbering where PX4 has one; WARN and DESCEND are this table's)
 WARN, NONE, HOLD, RETURN, LAND, DESCEND, TERMINATE, DISARM = -1, 0, 1, 2, 3, 4, 5, 6
@@ -58,6 +60,7 @@ class Rule(NamedTuple):
 
 RULES: tuple[Rule, ...] = (  # PX4's priority: the first rule that acts ends the cycle's evaluation
     Rule("attitude_failure", None, None, TERMINATE, in_air_only=False),
+    Rule("attitude_invalid", None, None, TERMINATE, in_air_only=False),
     Rule("navigation_failure", None, None, DESCEND),
     Rule("position_regained", None, None, HOLD),
     Rule("actuator_failure", "COM_ACT_FAIL_ACT", ACT_FAIL_ACTIONS, WARN),
@@ -86,6 +89,7 @@ class Failsafes:
         self.fence_breached = False
         self.actuator_failed = False
         self.tilt_since: int | None = None
+        self.att_invalid_since: int | None = None
         self.pending: tuple[int, int, str] | None = None  # (due_us, action, why): a delayed return or landing
         self.report = None  # the health checks' report of this cycle
         self._acting = False
@@ -130,12 +134,12 @@ class Failsafes:
         for rule in RULES:
             if not c.armed or (rule.in_air_only and c.landed):
                 if rule.condition == "attitude_failure":
-                    self.tilt_since = None
+                    self.tilt_since = self.att_invalid_since = None
                 continue
             why = getattr(self, "_" + rule.condition)(now_us)
             if why is None:
                 continue
-            if self.act(now_us, rule_action(rule, c.params), why, rule) and rule.condition == "attitude_failure":
+            if self.act(now_us, rule_action(rule, c.params), why, rule) and rule.fixed == TERMINATE:
                 return
 
     # -- the conditions: why each has just become true (None: it has not) ---------------------
@@ -154,6 +158,18 @@ class Failsafes:
         if now_us - self.tilt_since <= TILT_TRIGGER_US:
             return None
         return "attitude failure"
+
+    def _attitude_invalid(self, now_us: int) -> str | None:
+        why = self.report.flags.get("attitude_invalid")
+        if why is None:
+            self.att_invalid_since = None
+            return None
+        if self.att_invalid_since is None:
+            self.att_invalid_since = now_us
+        if now_us - self.att_invalid_since < ATT_INVALID_TRIGGER_US:
+            return None
+        self.c.say(R.MAV_SEVERITY_EMERGENCY, f"Attitude invalid: {why}")
+        return "attitude invalid"
 
     def _navigation_failure(self, now_us: int) -> str | None:
         """The mode flies on the local position and it is invalid (the health checks' flag)."""

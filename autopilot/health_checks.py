@@ -116,9 +116,8 @@ class ImuCheck(Check):
         problem = mon.problem(ctx.now_us)
         if problem:
             report.fail(f"no valid data from Accel/Gyro 0 (HIL_SENSOR): {problem}")
-        h = ctx.core.estimator_health(ctx.now_us)
-        if ctx.armed and not h.attitude_valid:
-            report.flag("attitude_invalid", problem or "no attitude estimate")
+        if ctx.armed and (problem or not ctx.core.estimator_health(ctx.now_us).attitude_valid):
+            report.flag("attitude_invalid", f"IMU: {problem}" if problem else "no attitude estimate")
 
 
 class MocapCheck(Check):

@@ -327,3 +327,40 @@ def test_a_hostile_stream_is_refused_arming_with_a_reason_that_names_it(mutate, 
     assert any(t.startswith("Arming denied: ") and why in t for t in texts), (why, texts)
     assert any(t.startswith("Preflight Fail: ") for t in sim.texts()), "the failing check was not reported"
     assert sim.core.incidents.contained_count == 0
+
+
+# -- hostile streams in flight: dropped at the boundary, and the failsafe the README documents -------
+
+
+def _fly_up(sim) -> None:
+    """Arm and take off through the ground link, hovering 2 m up (real plant, HIL lockstep)."""
+    sim.step(500)
+    for cmd, p in ((M.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0, 0, 0, 0, 0, 0)),
+                   (M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, NAN, NAN, NAN, NAN))):
+        msg = M.MAVLink_command_long_message(1, 1, cmd, 0, *p)
+        sim.vehicle.ground.receive(sim.api, sim.rx.pack(msg), sim.link.time_us)
+        sim.step(500)
+    sim.step(2500)
+    assert sim.core.armed and not sim.vehicle.commander.landed
+
+
+@pytest.mark.parametrize("mutate, said, terminated", [
+    (setter("HIL_SENSOR", "xacc", NAN), "Attitude invalid: IMU: bad data (accel not finite)", True),
+    (setter("HIL_SENSOR", "zgyro", INF), "Attitude invalid: IMU: bad data (gyro not finite)", True),
+    (setter("HIL_SENSOR", "zacc", 3e38), "Attitude invalid: IMU: bad data (accel 3e+38 beyond", True),
+    (_frozen, "Attitude invalid: IMU: stale", True),
+    (setter("ODOMETRY", "x", 1e5), "EKF gnss_pos fusion started", False),
+], ids=["nan", "inf", "3e38", "frozen", "1e5 m jump"])
+def test_a_hostile_stream_in_flight_fails_safe_as_documented(mutate, said, terminated):
+    sim = FakeSimulator()
+    _fly_up(sim)
+    mark = len(sim.got)
+    sim.step(1500, mutate=mutate)  # 3 s
+    texts = sim.texts(mark)
+    assert any(t.startswith(said) for t in texts), texts
+    assert sim.core.armed is not terminated
+    if terminated:
+        assert "Failsafe (attitude invalid): terminating" in texts
+    else:  # motion capture dropped at the boundary, GPS and the barometer hold the hover
+        assert sim.vehicle.commander.nav == "LOITER" and abs(sim.plant.sample().truth.pos_ned_m[0]) < 0.5
+    assert sim.core.incidents.contained_count == 0

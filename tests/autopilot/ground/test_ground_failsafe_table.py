@@ -1,0 +1,125 @@
+"""The README's failsafe table, row by row: each fault of the plant's fault timeline and each
+MAV_CMD_INJECT_FAILURE unit, injected into a vehicle hovering 2 m up on motion capture (in-process
+vehicle, real plant, fake sensor clock), and the reaction the table documents, judged from the
+plant's truth (where the vehicle went, how it tilted) and what the ground station was told. Rows
+already pinned elsewhere are named in the README next to their test."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from mavlink_dialect import mavlink as M
+
+from sitl.faults import Fault
+
+AIRBORNE = {"when": "airborne"}
+INJECT = M.MAV_CMD_INJECT_FAILURE
+
+
+class Track:
+    """Worst distance from the start (truth) and worst tilt (estimate) while flying."""
+
+    def __init__(self, sim):
+        self.start = sim.truth_pos
+        self.dist = self.tilt_deg = 0.0
+
+    def __call__(self, sim) -> None:
+        self.dist = max(self.dist, math.dist(sim.truth_pos, self.start))
+        st = sim.state
+        if st is not None:
+            self.tilt_deg = max(self.tilt_deg, math.degrees(max(abs(st.roll_rad), abs(st.pitch_rad))))
+
+
+def hover_with(make_sim, faults=(), payload_kg: float = 0.0):
+    sim = make_sim("ground", faults=list(faults), payload_kg=payload_kg)
+    sim.fly(0.5)
+    sim.takeoff()
+    return sim, Track(sim), sim.mark()
+
+
+def failsafe_texts(texts):
+    return [t for t in texts if t.startswith(("Failsafe", "Attitude", "Navigation failure", "Arm servo"))]
+
+
+# -- faults that the vehicle rides through: no failsafe, the hover holds ---------------------------
+
+
+@pytest.mark.parametrize("fault, payload_kg, max_dist_m, max_tilt_deg", [
+    (Fault("rotor_degradation", 3.0, rotor=2, efficiency=0.8, **AIRBORNE), 0.0, 0.3, 5.0),
+    (Fault("mocap_delay", 3.0, delay_s=0.3, **AIRBORNE), 0.0, 0.3, 3.0),
+    (Fault("gps_glitch", 3.0, offset_ned_m=(10.0, 0.0, 0.0), **AIRBORNE), 0.0, 0.1, 3.0),
+    (Fault("wind_gust", 3.0, duration_s=1.0, force_ned_n=(5.0, 0.0, 0.0), **AIRBORNE), 0.0, 1.0, 30.0),
+    (Fault("payload_drop", 3.0, **AIRBORNE), 0.1, 0.5, 5.0),
+], ids=["rotor_degradation", "mocap_delay", "gps_glitch", "wind_gust", "payload_drop"])
+def test_faults_the_vehicle_rides_through_raise_no_failsafe(make_sim, fault, payload_kg, max_dist_m, max_tilt_deg):
+    sim, track, mark = hover_with(make_sim, [fault], payload_kg)
+    sim.fly(5.0, hook=track)
+    assert sim.armed and sim.nav == "LOITER"
+    assert failsafe_texts(sim.texts(mark)) == []
+    assert track.dist < max_dist_m and track.tilt_deg < max_tilt_deg, (track.dist, track.tilt_deg)
+
+
+@pytest.mark.parametrize("unit", [M.FAILURE_UNIT_SENSOR_BARO, M.FAILURE_UNIT_SENSOR_MAG, M.FAILURE_UNIT_SENSOR_GPS],
+                         ids=["baro", "mag", "gps"])
+def test_a_standby_sensor_lost_on_motion_capture_changes_nothing(make_sim, unit):
+    sim, track, mark = hover_with(make_sim)
+    sim.param_set("SYS_FAILURE_EN", 1, M.MAV_PARAM_TYPE_INT32)
+    assert sim.command(INJECT, unit, M.FAILURE_TYPE_OFF, 0).result == M.MAV_RESULT_ACCEPTED
+    sim.fly(4.0, hook=track)
+    assert sim.armed and sim.nav == "LOITER" and failsafe_texts(sim.texts(mark)) == []
+    assert track.dist < 0.1
+
+
+def test_a_motion_capture_dropout_hands_over_to_gps_and_back(make_sim):
+    sim, track, mark = hover_with(make_sim, [Fault("mocap_dropout", 3.0, duration_s=3.0, **AIRBORNE)])
+    sim.fly(10.0, hook=track)
+    texts = sim.texts(mark)
+    assert "EKF gnss_pos fusion started" in texts and "EKF gnss_pos fusion stopped: motion capture is back" in texts
+    assert sim.armed and sim.nav == "LOITER" and failsafe_texts(texts) == []
+    assert track.dist < 0.3
+
+
+# -- faults that end the flight or the task ----------------------------------------------------------
+
+
+def test_a_lost_rotor_tips_the_vehicle_and_the_failure_detector_stops_the_motors(make_sim):
+    sim, track, mark = hover_with(make_sim, [Fault("rotor_loss", 3.0, rotor=2, **AIRBORNE)])
+    sim.fly(5.0, hook=track)
+    texts = sim.texts(mark)
+    assert "Attitude failure detected: motors off" in texts and not sim.armed
+    assert sim.core.step(sim.now_us).rotor_cmd == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_a_jammed_servo_is_found_when_its_joint_is_commanded(make_sim):
+    sim, track, mark = hover_with(make_sim, [Fault("servo_failure", 3.0, joint=1, mode="locked", **AIRBORNE)])
+    sim.fly(4.0)
+    assert failsafe_texts(sim.texts(mark)) == []  # a jammed joint that is not asked to move is not seen
+    assert sim.command(M.MAV_CMD_DO_SET_ACTUATOR, 0.5, math.nan, 0, 0, 0, 0, 0).result == M.MAV_RESULT_ACCEPTED
+    sim.fly(3.0, hook=track)
+    texts = sim.texts(mark)
+    assert any(t.startswith("Arm servo failure: arm joint 1 servo not following") for t in texts), texts
+    assert sim.armed and sim.nav == "LOITER" and track.dist < 0.2  # COM_ACT_FAIL_ACT 0: a warning
+
+
+def test_com_act_fail_act_chooses_the_reaction_to_a_servo_failure(make_sim):
+    sim = make_sim("ground", faults=[Fault("servo_failure", 3.0, joint=2, **AIRBORNE)], overrides={"COM_ACT_FAIL_ACT": 2})
+    sim.fly(0.5)
+    sim.takeoff()
+    mark = sim.mark()
+    sim.fly(4.0)
+    texts = sim.texts(mark)
+    assert any(t.startswith("Arm servo failure: arm joint 2") for t in texts)
+    assert "Failsafe activated: entering Hold for 5 seconds" in texts  # COM_FAIL_ACT_T, then land
+    assert sim.fly(12.0, until=lambda: sim.nav == "LAND")
+
+
+@pytest.mark.parametrize("unit", [M.FAILURE_UNIT_SENSOR_GYRO, M.FAILURE_UNIT_SENSOR_ACCEL], ids=["gyro", "accel"])
+def test_a_lost_imu_in_flight_terminates(make_sim, unit):
+    sim, track, mark = hover_with(make_sim)
+    sim.param_set("SYS_FAILURE_EN", 1, M.MAV_PARAM_TYPE_INT32)
+    sim.command(INJECT, unit, M.FAILURE_TYPE_OFF, 0)
+    assert sim.fly(1.0, until=lambda: not sim.armed)
+    texts = sim.texts(mark)
+    assert any(t.startswith("Attitude invalid: IMU: no data for") for t in texts), texts
+    assert "Failsafe (attitude invalid): terminating" in texts
