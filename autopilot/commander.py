@@ -517,4 +517,5 @@ class Commander:
     def flies_on_position(self) -> bool:
         """The active mode needs the local position (PX4's mode requirements)."""
         off = self.offboard
-        return self.nav in NEEDS_POSITION and not (self.nav == "OFFBOARD" and off is not None and off.kind == "attitude")
+        attitude_only = self.nav == "OFFBOARD" and off is not None and off.kind == "attitude"
+        return self.nav in NEEDS_POSITION and not attitude_only

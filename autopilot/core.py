@@ -227,7 +227,8 @@ class ReferenceShell:
                 out[3] += dyaw
             return out
 
-        self._path_from, self._path_to, self._desired = moved(self._path_from), moved(self._path_to), moved(self._desired)
+        self._path_from, self._path_to = moved(self._path_from), moved(self._path_to)
+        self._desired = moved(self._desired)
         tr = self.translation
         tr.pos = [tr.pos[0] + dpos[0], tr.pos[1] + dpos[1], tr.pos[2] + dpos[2]]
         self.heading.yaw = wrap_pi(self.heading.yaw + dyaw)

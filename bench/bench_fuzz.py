@@ -216,7 +216,15 @@ def run_plant(a) -> dict:
     sent = sensors = valid_replies = 0
     nonfinite = 0
     try:
-        s = socket.create_connection(("127.0.0.1", 4560 + inst), timeout=10)
+        deadline = time.monotonic() + 60.0  # the plant may take a while to start on a loaded machine
+        while True:
+            try:
+                s = socket.create_connection(("127.0.0.1", 4560 + inst), timeout=10)
+                break
+            except ConnectionRefusedError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
         s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         s.settimeout(1.0)
         s.sendall(codec.pack(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, 0, 3)))

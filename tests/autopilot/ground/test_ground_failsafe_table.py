@@ -103,7 +103,8 @@ def test_a_jammed_servo_is_found_when_its_joint_is_commanded(make_sim):
 
 
 def test_com_act_fail_act_chooses_the_reaction_to_a_servo_failure(make_sim):
-    sim = make_sim("ground", faults=[Fault("servo_failure", 3.0, joint=2, **AIRBORNE)], overrides={"COM_ACT_FAIL_ACT": 2})
+    sim = make_sim("ground", faults=[Fault("servo_failure", 3.0, joint=2, **AIRBORNE)],
+                   overrides={"COM_ACT_FAIL_ACT": 2})
     sim.fly(0.5)
     sim.takeoff()
     mark = sim.mark()
