@@ -91,6 +91,7 @@ class Commander:
         # injection and the GPS fix (`gps_fix`: () -> health_checks.GpsFix | None).
         self.health = HealthChecks(params)
         self.gps_fix = lambda: None
+        self.battery_remaining = lambda now_us: None  # 0..1 (the vehicle's battery), None: no battery
 
     # -- state the links report -------------------------------------------------------------
     @property
@@ -144,7 +145,7 @@ class Commander:
     def checks(self, now_us: int | None = None) -> Report:
         """The health and arming checks now (run at most once per cycle time)."""
         t = self.core.time_us if now_us is None else now_us
-        ctx = Context(self.core, self.armed, self.landed, self.origin, t, self.gps_fix())
+        ctx = Context(self.core, self.armed, self.landed, self.origin, t, self.gps_fix(), self.battery_remaining(t))
         return self.health.run(ctx, self.position_invalid)
 
     def prearm_problems(self) -> list[str]:

@@ -409,6 +409,8 @@ class JointShell:
             if rate is not None:  # along a joint path: where it is now, not where it was at the update
                 dt = (now_us - ref.time_us) * 1e-6
                 qr = (qr[0] + rate[0] * dt, qr[1] + rate[1] * dt)
+        elif self.last_ref_q is not None:  # an attitude setpoint (no body reference): the arm holds where it was
+            qr = self.last_ref_q
         else:
             return
         ff1 = ff2 = 0.0

@@ -13,6 +13,7 @@ says which PX4 parameter chooses the action and how its values map onto the acti
 | navigation failure: the mode flies on the local position and it is invalid (no aid for EST_NOAID_TOUT, eph above COM_POS_FS_EPH) | - | descend (PX4's mode fallback, at once) |
 | the local position is back while descending | - | hold |
 | actuator failure: an arm servo or joint encoder (ServoCheck, JointEncoderCheck), an injected motor failure (MotorCheck) | COM_ACT_FAIL_ACT | 0 warning, 1 hold, 2 land, 3 return, 4 terminate |
+| battery below BAT_EMERGEN_THR / BAT_CRIT_THR / BAT_LOW_THR (BatteryCheck), each once per flight | COM_LOW_BAT_ACT | emergency: 0 warning, 2-3 land; critical: 0 warning, 2 land, 3 return; low: a warning |
 | geofence breach (actual or, with GF_PREDICT, predicted stopping point) | GF_ACTION | 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land |
 | data-link loss: no GCS heartbeat for COM_DL_LOSS_T, once one was seen | NAV_DLL_ACT | 0 none, 1 hold, 2 return, 3 land, 5 terminate, 6 disarm |
 | RC loss: no MANUAL_CONTROL for COM_RC_LOSS_T once used armed (COM_RCL_EXCEPT exempts) | NAV_RCL_ACT | as NAV_DLL_ACT |
@@ -26,8 +27,8 @@ unless the user selects a mode meanwhile (PX4's user-intended-mode change); the 
 at once. Each action says what it did in a STATUSTEXT. Sans-IO: `update(now_us)` on the commander's
 clock; the commander forwards heartbeats, manual input, arming and mode switches.
 
-The low-battery failsafe (COM_LOW_BAT_ACT) is not in the table: the battery here is a reported
-model that drains with the time since boot, not a plant quantity a flight could run out of.
+The battery is PX4 SITL's simulated one (`Vehicle.battery`): it drains from boot over
+SIM_BAT_DRAIN down to SIM_BAT_MIN_PCT (50 %, as PX4's), so by default it never reaches BAT_LOW_THR.
 """
 
 from __future__ import annotations
@@ -44,10 +45,13 @@ ATT_INVALID_TRIGGER_US = 500_000  # an IMU gap this long is a lost IMU, not a la
 WARN, NONE, HOLD, RETURN, LAND, DESCEND, TERMINATE, DISARM = -1, 0, 1, 2, 3, 4, 5, 6
 ACTION_NAMES = {WARN: "warning", NONE: "none", HOLD: "hold", RETURN: "return", LAND: "land", DESCEND: "descend",
                 TERMINATE: "terminate", DISARM: "disarm"}
+SEVERITY = {WARN: 0, NONE: 0, HOLD: 1, RETURN: 2, LAND: 3, DESCEND: 4, DISARM: 5, TERMINATE: 6}  # PX4's order
 DLL_ACTIONS = {0: NONE, 1: HOLD, 2: RETURN, 3: LAND, 5: TERMINATE, 6: DISARM}  # NAV_DLL_ACT, NAV_RCL_ACT
 GF_ACTIONS = {0: NONE, 1: WARN, 2: HOLD, 3: RETURN, 4: TERMINATE, 5: LAND}  # GF_ACTION
 OBL_ACTIONS = {0: HOLD, 1: HOLD, 2: HOLD, 3: RETURN, 4: LAND, 5: HOLD, 6: DISARM, 7: DISARM}  # COM_OBL_RC_ACT (no RC)
 ACT_FAIL_ACTIONS = {0: WARN, 1: HOLD, 2: LAND, 3: RETURN, 4: TERMINATE}  # COM_ACT_FAIL_ACT
+LOW_BAT_CRITICAL_ACTIONS = {0: WARN, 2: LAND, 3: RETURN}  # COM_LOW_BAT_ACT at BAT_CRIT_THR
+LOW_BAT_EMERGENCY_ACTIONS = {0: WARN, 2: LAND, 3: LAND}  # ... at BAT_EMERGEN_THR
 
 
 class Rule(NamedTuple):
@@ -64,6 +68,9 @@ RULES: tuple[Rule, ...] = (  # PX4's priority: the first rule that acts ends the
     Rule("navigation_failure", None, None, DESCEND),
     Rule("position_regained", None, None, HOLD),
     Rule("actuator_failure", "COM_ACT_FAIL_ACT", ACT_FAIL_ACTIONS, WARN),
+    Rule("battery_emergency", "COM_LOW_BAT_ACT", LOW_BAT_EMERGENCY_ACTIONS, WARN),
+    Rule("battery_critical", "COM_LOW_BAT_ACT", LOW_BAT_CRITICAL_ACTIONS, WARN),
+    Rule("battery_low", None, None, WARN),
     Rule("geofence", "GF_ACTION", GF_ACTIONS, HOLD),
     Rule("data_link_loss", "NAV_DLL_ACT", DLL_ACTIONS, NONE),
     Rule("rc_loss", "NAV_RCL_ACT", DLL_ACTIONS, NONE, in_air_only=False),
@@ -88,6 +95,7 @@ class Failsafes:
         self.rc_lost = False
         self.fence_breached = False
         self.actuator_failed = False
+        self.battery_said = ""  # the worst battery level said since arming
         self.tilt_since: int | None = None
         self.att_invalid_since: int | None = None
         self.pending: tuple[int, int, str] | None = None  # (due_us, action, why): a delayed return or landing
@@ -113,6 +121,7 @@ class Failsafes:
         self.manual_used_armed = manual_fresh
         self.pending = None
         self.actuator_failed = False
+        self.battery_said = ""
 
     def mode_switched(self) -> None:
         """A mode was selected: by the user (or a mode of its own), not by a failsafe: a delayed
@@ -212,6 +221,26 @@ class Failsafes:
         c.say(R.MAV_SEVERITY_CRITICAL, f"Motor failure: {motor}")
         return "motor failure"
 
+    def _battery(self, level: str) -> str | None:
+        """The battery has just reached `level` (or worse: each level once per flight)."""
+        order = ("", "low", "critical", "emergency")
+        worst = next((lv for lv in reversed(order[1:]) if "battery_" + lv in self.report.flags), "")
+        if order.index(worst) < order.index(level) or order.index(self.battery_said) >= order.index(level):
+            return None
+        self.battery_said = level
+        self.c.say(R.MAV_SEVERITY_WARNING if level == "low" else R.MAV_SEVERITY_CRITICAL,
+                   "Battery " + self.report.flags["battery_" + worst].removeprefix("battery "))
+        return f"battery {level}"
+
+    def _battery_emergency(self, now_us: int) -> str | None:
+        return self._battery("emergency")
+
+    def _battery_critical(self, now_us: int) -> str | None:
+        return self._battery("critical")
+
+    def _battery_low(self, now_us: int) -> str | None:
+        return self._battery("low")
+
     def _geofence(self, now_us: int) -> str | None:
         c, p = self.c, self.c.params
         st = c.core.bus.state
@@ -282,6 +311,8 @@ class Failsafes:
                 self._take(now_us, HOLD, why, quiet=True)
                 self.c.say(R.MAV_SEVERITY_CRITICAL,
                            f"Failsafe activated: entering Hold for {int(delay_s + 0.5)} seconds")
+            elif SEVERITY[act] > SEVERITY[self.pending[1]]:  # a worse condition: its action, on the same delay
+                self.pending = (self.pending[0], act, why)
             return True
         self._take(now_us, act, why)
         return True

@@ -20,6 +20,7 @@ changes, and arming is refused with "Arming denied: <the first one>". Sans-IO, o
 | BaroCheck, MagCheck (EST_AID 1) | missing, timed out, stale or bad | |
 | EstimatorCheck | no valid position estimate (the reason: the aid that is missing or failing); before arming, an innovation test ratio (low-passed over 1 s) above COM_ARM_EKF_POS / _VEL / _HGT / _YAW ("horizontal position unstable", ...) | local_position_invalid, local_altitude_invalid |
 | AccelBiasCheck | at rest, disarmed: the accelerometer's specific force, turned by the estimated attitude, is more than COM_ARM_EKF_AB from gravity (0.2 s mean): PX4's "High Accelerometer Bias"; here it is also how an accelerometer contradicting the motion capture shows | |
+| BatteryCheck | below BAT_CRIT_THR (BAT_LOW_THR: a warning only) | battery_low, battery_critical, battery_emergency |
 | OriginCheck | no global position origin yet | |
 | JointEncoderCheck | the arm's encoders (once seen) time out or are bad | servo_failure |
 | ServoCheck | a joint more than AM_SERVO_ERR from where its servo is told to hold it, not moving towards it, for 0.5 s | servo_failure |
@@ -59,6 +60,7 @@ class Context:
     origin: object | None
     now_us: int
     gps_fix: GpsFix | None = None
+    battery_remaining: float | None = None  # 0..1
     commander_position_invalid: str | None = None  # the commander's verdict on the local position (PX4's)
 
 
@@ -254,6 +256,28 @@ class AccelBiasCheck(Check):
                         f"{self.params['COM_ARM_EKF_AB']:g}): the accelerometer disagrees with the attitude")
 
 
+class BatteryCheck(Check):
+    """PX4's battery check: below BAT_LOW_THR a warning, below BAT_CRIT_THR (critical) or
+    BAT_EMERGEN_THR (emergency) arming is refused; the level is the failsafe flag."""
+
+    name = "battery"
+
+    def run(self, ctx, report):
+        r = ctx.battery_remaining
+        if r is None or not math.isfinite(r):
+            return
+        p = self.params
+        for level, param in (("emergency", "BAT_EMERGEN_THR"), ("critical", "BAT_CRIT_THR"), ("low", "BAT_LOW_THR")):
+            if r < p[param]:
+                text = f"battery {level}: {100 * r:.0f} % remaining (below {param} {100 * p[param]:g} %)"
+                if level == "low":
+                    report.warn(text)
+                else:
+                    report.fail(text)
+                report.flag("battery_" + level, text)
+                return
+
+
 class OriginCheck(Check):
     name = "origin"
 
@@ -322,8 +346,8 @@ class MotorCheck(Check):
 
 
 CHECKS: tuple[type[Check], ...] = (SensorLinkCheck, ImuCheck, MocapCheck, GpsCheck, BaroCheck, MagCheck,
-                                   EstimatorCheck, AccelBiasCheck, OriginCheck, JointEncoderCheck, ServoCheck,
-                                   MotorCheck)
+                                   EstimatorCheck, AccelBiasCheck, BatteryCheck, OriginCheck, JointEncoderCheck,
+                                   ServoCheck, MotorCheck)
 
 
 class HealthChecks:

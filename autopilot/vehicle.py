@@ -87,6 +87,7 @@ class Vehicle:
     def _new_commander(self) -> Commander:
         c = Commander(self.core, self.params, self.navigator, fence_items=lambda: self.missions.items(1))
         c.health = HealthChecks(self.params, self.failures)
+        c.battery_remaining = lambda now_us: self.battery(now_us)[2] / 100.0
         c.gps_fix = lambda: GpsFixCheck(g.fix_type, g.satellites, g.eph_m) if (g := self.last_gps) is not None else None
         return c
 
@@ -178,9 +179,11 @@ class Vehicle:
 
     # -- what telemetry reports --------------------------------------------------------------
     def battery(self, now_us: int) -> tuple[float, float, float]:
-        """A 4S pack draining with flight time: (volts, amps, percent remaining)."""
-        flown_s = max(0.0, (now_us - self.boot_us) * 1e-6)
-        pct = max(5.0, 100.0 - flown_s / 12.0)  # about 19 minutes of flight
+        """A 4S pack draining from boot in SIM_BAT_DRAIN down to SIM_BAT_MIN_PCT, as PX4's SITL
+        battery simulator: (volts, amps, percent remaining)."""
+        p = self.params
+        t_s = max(0.0, (now_us - self.boot_us) * 1e-6)
+        pct = max(p["SIM_BAT_MIN_PCT"], 100.0 - 100.0 * t_s / p["SIM_BAT_DRAIN"])
         amps = 15.0 if self.core.armed else 0.5
         return 14.0 + 2.6 * pct / 100.0, amps, pct
 

@@ -124,3 +124,58 @@ def test_a_lost_imu_in_flight_terminates(make_sim, unit):
     texts = sim.texts(mark)
     assert any(t.startswith("Attitude invalid: IMU: no data for") for t in texts), texts
     assert "Failsafe (attitude invalid): terminating" in texts
+
+
+# -- the battery (PX4 SITL's simulated pack, drained fast here) ---------------------------------------
+
+
+def test_a_critical_battery_returns_with_com_low_bat_act_3(make_sim):
+    sim = make_sim("ground", overrides={"SIM_BAT_DRAIN": 20.0, "SIM_BAT_MIN_PCT": 6.0, "COM_LOW_BAT_ACT": 3})
+    sim.fly(0.5)
+    sim.takeoff()
+    mark = sim.mark()
+    assert sim.fly(20.0, until=lambda: sim.nav == "RTL")
+    texts = sim.texts(mark)
+    low = next(i for i, t in enumerate(texts) if t.startswith("Battery low: "))
+    crit = next(i for i, t in enumerate(texts) if t.startswith("Battery critical: "))
+    assert low < crit and "Failsafe activated: entering Hold for 5 seconds" in texts[crit:]
+    assert not any(t.startswith("Battery emergency") for t in texts)  # 6 % stays above BAT_EMERGEN_THR
+
+
+def test_an_empty_battery_lands_and_refuses_arming(make_sim):
+    sim = make_sim("ground", overrides={"SIM_BAT_DRAIN": 30.0, "SIM_BAT_MIN_PCT": 0.0, "COM_LOW_BAT_ACT": 3,
+                                        "COM_FAIL_ACT_T": 0.0})
+    sim.fly(0.5)
+    sim.takeoff()
+    mark = sim.mark()
+    assert sim.fly(30.0, until=lambda: sim.nav == "LAND")  # critical: return; emergency: land, the worse
+    texts = sim.texts(mark)
+    assert any(t.startswith("Battery emergency: ") for t in texts), texts
+    assert sim.fly(20.0, until=lambda: not sim.armed)
+    ack = sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED and not sim.armed
+    assert any(t.startswith("Arming denied: battery emergency: 0 % remaining") for t in sim.texts(mark))
+
+
+def test_no_position_and_no_height_descends_open_loop_level_with_the_arm_held(make_sim):
+    # Given a hover, when motion capture, GPS and the barometer all stop
+    sim, track, mark = hover_with(make_sim)
+    ground_d = sim.home[2]
+    sim.param_set("SYS_FAILURE_EN", 1, M.MAV_PARAM_TYPE_INT32)
+    for unit in (M.FAILURE_UNIT_SENSOR_VIO, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_UNIT_SENSOR_BARO):
+        sim.command(INJECT, unit, M.FAILURE_TYPE_OFF, 0)
+    assert sim.fly(8.0, until=lambda: sim.nav == "DESCEND")
+    # Then PX4's Descend without a height: level, a thrust below the weight, landed from the IMU alone;
+    # the arm servos hold the stowed pose all the way (an attitude setpoint has no body reference)
+    assert sim.commander.modes["DESCEND"].open_loop
+    worst_joint = [0.0]
+
+    def hook(s):
+        track(s)
+        worst_joint[0] = max(worst_joint[0], *(abs(q) for q in s.core.bus.joints.q_rad))
+
+    assert sim.fly(20.0, until=lambda: not sim.armed, hook=hook)
+    texts = sim.texts(mark)
+    assert "Landing detected" in texts and "Disarmed after landing" in texts
+    assert abs(sim.truth_pos[2] - ground_d) < 0.1 and track.tilt_deg < 3.0
+    assert worst_joint[0] < 0.1 and not any(t.startswith("Arm servo failure") for t in texts), (worst_joint, texts)
