@@ -41,6 +41,7 @@ G_M_S2 = 9.80665
 INNOV_TAU_S = 1.0  # low-pass of the pre-flight innovation test ratios (EKF2 filters its pre-flight innovations)
 SERVO_ERR_TIME_US = 500_000
 SERVO_APPROACH_RAD_S = 0.05
+ENCODER_STREAM_SAMPLES = 50  # joint readings before an encoder timeout counts (the stream is established)
 ACC_BIAS_SAMPLES = 10  # the mean of the last 10 checks (0.2 s of the 50 Hz commander cycle)
 
 
@@ -293,6 +294,8 @@ class JointEncoderCheck(Check):
         mon = ctx.core.sensors.joints
         if not (mon.present or mon.rejected):
             return  # a vehicle without an arm (or its servos on a companion)
+        if mon.samples < ENCODER_STREAM_SAMPLES and not mon.rejected:
+            return  # the stream is still starting (the plant's first reading may come a second early)
         problem = mon.problem(ctx.now_us)
         if problem:
             report.fail(f"arm joint encoders (ARM_JOINT_STATE): {problem}")
