@@ -169,7 +169,11 @@ def upload_mission(gs) -> None:
 
 def run_ground(a) -> dict:
     out: dict = {}
-    with Stack(a.instance, lockstep_max=True, autopilot_args=["--speed-factor", "30"]) as st:
+    # A fuzzed MANUAL_CONTROL is pilot input to the vehicle as much as a real one, and its loss then
+    # returns the vehicle (NAV_RCL_ACT, as PX4): right, but the hover-drift comparison could not tell
+    # that flight from damage, so the RC-loss action is off here (the failsafe has its own tests).
+    with Stack(a.instance, lockstep_max=True,
+               autopilot_args=["--speed-factor", "30", "--set", "NAV_RCL_ACT=0"]) as st:
         gs = st.ground()
         gs.take_off(2.0)
         upload_mission(gs)
@@ -202,7 +206,8 @@ def run_ground(a) -> dict:
         out.update(stats=stats, alive=alive, tracebacks=tracebacks, rejected=len(rejected), received=received,
                    rejected_examples=sorted(set(rejected))[:5], params=len(params0), params_changed=changed,
                    mission_items=len(mission0), mission_changed=mission0 != mission1,
-                   hover_unfuzzed_m=base + after, hover_fuzzed_m=fuzzed, log_tail=st.logs())
+                   hover_unfuzzed_m=base + after, hover_fuzzed_m=fuzzed, log_tail=st.logs(),
+                   texts=gs.texts[texts_before:])
     return out
 
 
@@ -385,6 +390,8 @@ def main() -> None:
               f"({r['mission_items']} items)")
         print(f"hover drift over {a.hover_s:g} s windows [m]: unfuzzed {', '.join(f'{x:.4f}' for x in unf)}; "
               f"fuzzed {', '.join(f'{x:.4f}' for x in fz)}")
+        said = [t for t in r["texts"] if not t.startswith(("Rejected", "rejected"))]
+        print(f"the vehicle said during and after the fuzz ({len(r['texts'])} STATUSTEXTs), the last 12: {said[-12:]}")
         ok_drift = max(fz, default=math.inf) <= 1.2 * max(unf) + 0.002
         print(f"fuzzed drift within the unfuzzed range (max fuzzed <= 1.2 x max unfuzzed + 2 mm): {ok_drift}")
         if (not all(r["alive"].values()) or any(r["tracebacks"].values()) or r["rejected"] or r["params_changed"]
