@@ -438,6 +438,8 @@ class FlightCore:
         self.incidents = Incidents()  # bad input dropped and handler failures contained, for the links to report
         self.link_lost: str | None = None  # why no sensor data arrives (set by the process shell), None while it does
         self.time_us = 0  # the last step's sensor time
+        self._health_key: tuple | None = None
+        self._health: EstimatorHealth | None = None
         self.resets: list[tuple[tuple[float, float, float], float]] = []  # estimator jumps, for the commander
         self._build()
 
@@ -538,7 +540,13 @@ class FlightCore:
         return self.estimator.attitude()
 
     def estimator_health(self, now_us: int | None = None) -> EstimatorHealth:
-        return self.estimator.health(self.time_us if now_us is None else now_us)
+        """The estimator's health now; several readers in one cycle (the health checks, the
+        commander, the links) share one evaluation until the estimate or the time changes."""
+        t = self.time_us if now_us is None else now_us
+        key = (t, id(self.estimator), id(self.bus.state))
+        if key != self._health_key:
+            self._health_key, self._health = key, self.estimator.health(t)
+        return self._health
 
     # -- commands ----------------------------------------------------------------------------
     def set_ee_target(self, target: EeTarget) -> None:
