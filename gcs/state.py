@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 from mavlink_dialect import mavlink
+from mavlink_dialect.statustext import StatustextJoiner, text_field
 
 
 M = mavlink
@@ -36,12 +37,6 @@ MISSION_STATES = {0: "unknown", 1: "no mission", 2: "not started", 3: "active", 
 FINAL_WINDOW_S = 5.0
 LINK_TIMEOUT_S = 3.0  # MAVSDK: a vehicle without a HEARTBEAT for 3 s is disconnected
 SIGN_REJ = "SIGN_REJ"  # the vehicle's NAMED_VALUE_INT: frames its signing check refused
-
-
-def _text(field) -> str:
-    if isinstance(field, (bytes, bytearray)):
-        field = bytes(field).split(b"\0", 1)[0].decode("ascii", "replace")
-    return field.split("\0", 1)[0]
 
 
 def signing_text(st: "VehicleState", have_key: bool) -> str:
@@ -95,7 +90,7 @@ class VehicleState:
     verified_frames: int = 0  # ... of which verified with our key
     unsigned_frames: int = 0
     sign_rejected: int | None = None  # the vehicle's count of frames it refused (NAMED_VALUE_INT SIGN_REJ)
-    _text_parts: dict = field(default_factory=dict, repr=False)  # STATUSTEXT id -> chunks so far
+    _texts: StatustextJoiner = field(default_factory=StatustextJoiner, repr=False)
 
     def update(self, msg, now: float) -> None:
         if msg.get_srcSystem() != self.sysid:
@@ -110,7 +105,7 @@ class VehicleState:
         else:
             self.unsigned_frames += 1
         t = msg.get_type()
-        if t == "NAMED_VALUE_INT" and _text(msg.name) == SIGN_REJ:
+        if t == "NAMED_VALUE_INT" and text_field(msg.name) == SIGN_REJ:
             self.sign_rejected = msg.value
         if t == "HEARTBEAT":
             if msg.get_srcComponent() != M.MAV_COMP_ID_AUTOPILOT1:
@@ -118,28 +113,14 @@ class VehicleState:
             self.heartbeat = msg
             self.last_heartbeat = now
         elif t == "STATUSTEXT":
-            text = self._statustext(msg)
+            text = self._texts.feed(msg)
             if text is None:
                 return  # a chunk of a longer text: the rest is still to come
-            self.statustexts.append((now, msg.severity, text))
+            self.statustexts.append((now, msg.severity, text.strip()))
             del self.statustexts[:-20]
         elif t == "MISSION_ITEM_REACHED":
             self.reached.append(msg.seq)
         self.latest[t] = msg
-
-    def _statustext(self, msg) -> str | None:
-        """The text of a STATUSTEXT; MAVLink 2 chunks (same non-zero id, the last one shorter than 50
-        bytes) are joined, None until the last has come."""
-        raw = _text(msg.text)
-        text_id = getattr(msg, "id", 0)
-        if not text_id:
-            return raw.strip()
-        parts = self._text_parts.setdefault(text_id, [])
-        parts.append(raw)
-        if len(raw.encode()) >= 50 and len(parts) < 255:
-            return None
-        del self._text_parts[text_id]
-        return "".join(parts).strip()
 
     # -- derived -------------------------------------------------------------------------------
     @property

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import pytest
 
 from mavlink_dialect import Codec, mavlink as M
+from mavlink_dialect.statustext import StatustextJoiner
 
 from autopilot.params import ParamStore
 from autopilot.vehicle import Vehicle
@@ -240,15 +241,9 @@ class Sim:
 
     def texts(self, since: int = 0, link: str = "api") -> list[str]:
         """The STATUSTEXTs, long ones joined from their MAVLink 2 chunks (same id, ended by a short one)."""
-        out, parts = [], {}
-        for m in self.replies("STATUSTEXT", since, link):
-            if not m.id:
-                out.append(m.text)
-                continue
-            parts.setdefault(m.id, []).append(m.text)
-            if len(m.text) < 50:
-                out.append("".join(parts.pop(m.id)))
-        return out
+        joiner = StatustextJoiner()
+        texts = (joiner.feed(m) for m in self.replies("STATUSTEXT", since, link))
+        return [t for t in texts if t is not None]
 
     def mark(self) -> int:
         return len(self.log)

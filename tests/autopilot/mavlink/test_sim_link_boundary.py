@@ -15,6 +15,7 @@ import math
 import pytest
 
 from mavlink_dialect import Codec, mavlink as M
+from mavlink_dialect.statustext import StatustextJoiner
 
 from autopilot.incidents import REPORT_INTERVAL_US
 from autopilot.mavlink.sim_link import CONFIRM_SAMPLES, SimLink
@@ -66,17 +67,9 @@ class FakeSimulator:
 
     def texts(self, since: int = 0) -> list[str]:
         """The STATUSTEXTs, long ones joined from their chunks (same id, ended by a short one)."""
-        out, parts = [], {}
-        for m in self.got[since:]:
-            if m.get_type() != "STATUSTEXT":
-                continue
-            if not m.id:
-                out.append(m.text)
-                continue
-            parts.setdefault(m.id, []).append(m.text)
-            if len(m.text) < 50:
-                out.append("".join(parts.pop(m.id)))
-        return out
+        joiner = StatustextJoiner()
+        texts = (joiner.feed(m) for m in self.got[since:] if m.get_type() == "STATUSTEXT")
+        return [t for t in texts if t is not None]
 
     def last(self, type_: str):
         return next((m for m in reversed(self.got) if m.get_type() == type_), None)
