@@ -269,7 +269,8 @@ DEFS_BY_NAME: dict[str, ParamDef] = {d.name: d for d in PARAM_DEFS}
 #   steps by 85 mm (the rate follows the body's tilt through eq. (14), so the feed-forward pushes
 #   the body on past the path); none at all leaves a lag behind slowly moving (streamed) targets
 #   that the gated integrators then wind up on. 0.25 is what `amv-sim tune tune_estimated` found
-#   (0.244); the worst of the ee_steps study (missions/studies) is below 10 mm. The height
+#   (0.244); the worst of the ee_steps study (missions/studies: 40
+#   directions x 8 seeds, estimated state, stepped from a settled hover) is 6.5 mm. The height
 #   integrator at 0.5 wound up on the lag left when a vertical path stopped (25 mm overshoot).
 # - CLIK: the target is approached on a minimum-jerk path at <= 0.5 m/s (peak tilt ~2 deg
 #   instead of ~22 deg for a step), and K = 3 1/s pulls the reference onto that path.

@@ -23,7 +23,20 @@ Fields (`FIELDS`): scenario fields (seed, payload_kg, noise, noise_scale, wind_n
 gains, inertia, state, keyframe, duration_s), the first end-effector target (target_n/e/d in
 NED metres, target_yaw_deg, target_pitch_deg), an end-effector step from the hover pose (step_m
 along step_azimuth_deg / step_elevation_deg: azimuth from north towards east, elevation up),
-and every autopilot parameter as `param.NAME`.
+when the target is sent (target_time_s, seconds after the first sample; default the base
+scenario's first target time), and every autopilot parameter as `param.NAME`.
+
+A run starts in the air at the scenario's keyframe with its estimator just started, so a target
+sent at 0 s meets the estimator's start-up as well: the attitude starts from one motion-capture
+sample (up to about 16 mrad off), the gyro-bias estimate needs 2-3 s to converge (swinging by
+several mrad/s meanwhile), and each mrad of attitude-estimate error is about 1.6 mm of position
+error (g / POS_X_P) while a moving reference freezes the position integrators; those integrators
+also take up the start-up error during a hover and shed it over a few seconds after. A 0.3 m EE
+step north or east at 0 s overshot by up to 15.5 mm over eight seeds (3.8 mm with ground-truth
+state). Settling times count from the first sample, so they include that hover. A study of the step response itself therefore sends its step after a hover
+(`target_time_s`; missions/studies/ee_steps.toml: 6 s, after which the overshoot's spread over
+seeds no longer depends on the hover time); until then the vehicle holds the end-effector where
+it starts.
 
 The table (results.csv, or .parquet) has a row per run in run order: `run`, the axes, then every
 metric of metrics.json (`sim.metrics.run_metrics`) and `error`; it is deterministic, so a study
@@ -54,7 +67,7 @@ STUDY_DIR = Path(__file__).resolve().parent.parent / "missions" / "studies"
 SCENARIO_FIELDS = ("seed", "payload_kg", "noise", "noise_scale", "wind_n", "wind_e", "wind_d", "gains", "inertia",
                    "state", "keyframe", "duration_s")
 TARGET_FIELDS = ("target_n", "target_e", "target_d", "target_yaw_deg", "target_pitch_deg", "step_m",
-                 "step_azimuth_deg", "step_elevation_deg")
+                 "step_azimuth_deg", "step_elevation_deg", "target_time_s")
 FIELDS = SCENARIO_FIELDS + TARGET_FIELDS
 TEXT_FIELDS = ("gains", "inertia", "state", "keyframe")
 METRICS = ("ee_pos_err_m", "ee_att_err_rad", "t_settle_1cm_s", "t_settle_1mm_s", "ee_pos_err_mean_last_m",
@@ -297,7 +310,11 @@ def run_config(study: Study, values: dict[str, Any]):
         raise StudyError(str(e)) from None
     target = _target(cfg, v)
     if target is not None:
-        cfg = replace(cfg, targets=[TargetEvent(0.0, target)])
+        t_s = _number(v["target_time_s"], "target_time_s") if "target_time_s" in v else \
+            (cfg.targets[0].time_s if cfg.targets else 0.0)
+        if not 0.0 <= t_s < cfg.duration_s:
+            raise StudyError(f"target_time_s must be within 0..duration_s ({cfg.duration_s:g} s), got {t_s:g}")
+        cfg = replace(cfg, targets=[TargetEvent(t_s, target)])
     return cfg
 
 
