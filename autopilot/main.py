@@ -56,7 +56,7 @@ from clitools import fail, parse_param_sets, run_app
 from mavlink_dialect.lockstep import WAIT_POLICIES, WaitPolicy
 
 SIM_BASE_PORT = 4560
-GROUND_RX_SHARE = 0.05  # of the wall clock, per ground link (RxBudget)
+GROUND_RX_SHARE = 0.02  # of the wall clock, per ground link (RxBudget; bench/bench_flood.py)
 GROUND_RX_BURST_S = 0.01
 SENSOR_SILENCE_S = 0.3  # wall time without a sensor sample before the data counts as lost
 SILENT_HEARTBEAT_S = 1.0  # PX4's heartbeat interval, kept on the wall clock while the data is lost
@@ -120,8 +120,13 @@ class RxBudget:
     bucket refilled at `GROUND_RX_SHARE` of the wall clock, at most `GROUND_RX_BURST_S` saved up.
     Ground stations send tens to hundreds of frames a second, which never reach it; a flood does,
     and then what it sent beyond the budget waits in the socket until the kernel drops it, instead
-    of taking the CPU the flight (and in lockstep the simulator) needs. Measured by
-    bench/bench_flood.py. A process-shell policy: the sans-IO links handle whatever they are given."""
+    of taking the CPU the flight (and in lockstep the simulator) needs. 2 % of a core is about
+    2 000 frames a second per link of a flood's mix (about 10 us a frame with its reply), ten times
+    what a busy ground station sends; in lockstep every share spent is lockstep speed lost
+    (bench/bench_flood.py: the flooded vehicle's CPU per simulated second grows with the share,
+    the flood costs nothing beyond it). `--ground-rx-share` raises it where every frame must be
+    handled (bench/bench_fuzz.py). A process-shell policy: the sans-IO links handle whatever they
+    are given."""
 
     def __init__(self, share: float | None = None, burst_s: float | None = None):
         self.share = GROUND_RX_SHARE if share is None else share
@@ -197,6 +202,9 @@ def main_command(
                                            "and the end-effector services are a companion's).")] = "onboard",
     ground_links: Annotated[str, typer.Option(help="UDP links to serve: api, gcs, onboard (comma-separated).")]
     = "api,gcs",
+    ground_rx_share: Annotated[float, typer.Option(help="Share of the wall clock each ground link may spend "
+                                                        "reading what arrives (0..1); a flood beyond it is left "
+                                                        "to the kernel, which drops it.")] = GROUND_RX_SHARE,
     bind: Annotated[list[str], typer.Option("--bind", help="Address the ground links listen on (default "
                                             "0.0.0.0, as PX4 SITL): HOST for all, or LINK=HOST.")] = [],  # noqa: B006
 ) -> None:
@@ -254,12 +262,14 @@ def main_command(
         fail(f"unknown --lockstep-wait {lockstep_wait!r} (choose from {', '.join(WAIT_POLICIES)})")
     if not (math.isfinite(speed_factor) and speed_factor >= 0):
         fail(f"--speed-factor must be >= 0, got {speed_factor}")
+    if not (math.isfinite(ground_rx_share) and 0 < ground_rx_share <= 1):
+        fail(f"--ground-rx-share must be within 0..1 (and above 0), got {ground_rx_share}")
     binds = parse_binds(bind)
     check_unsigned_link(unsigned_link, binds, force_unsigned_link)
     signing = open_signing(signing_key_file, unsigned_link)
     sys.exit(fly(uri, params, state, targets, scenario is not None, duration, record, instance, timing, spin_us,
                  ground, params_file, speed_factor, remote_host, ulog_dir, signing, binds, role, tuple(link_names),
-                 simulated=is_sim, lockstep_wait=lockstep_wait))
+                 simulated=is_sim, lockstep_wait=lockstep_wait, ground_rx_share=ground_rx_share))
 
 
 # (local base, remote base, remote follows the instance, profile) as PX4 SITL's rcS
@@ -342,7 +352,8 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
         ground: bool = True, params_file: Path | None = None, speed_factor: float = 1.0,
         remote_host: str = "127.0.0.1", ulog_dir: Path | None = None, signing: SigningPolicy | None = None,
         binds: dict[str, str] | None = None, role: str = "onboard",
-        link_names: tuple[str, ...] = ("api", "gcs"), simulated: bool = True, lockstep_wait: str = "adaptive") -> int:
+        link_names: tuple[str, ...] = ("api", "gcs"), simulated: bool = True, lockstep_wait: str = "adaptive",
+        ground_rx_share: float = GROUND_RX_SHARE) -> int:
     signing = signing if signing is not None else SigningPolicy()
     binds = binds or dict.fromkeys(GROUND_PORTS, DEFAULT_BIND)
     signing.set_unix_time(time.time())
@@ -401,7 +412,7 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
 
     next_ground_us = [0]
 
-    budgets = {id(lk): RxBudget() for lk, _, _ in links}
+    budgets = {id(lk): RxBudget(ground_rx_share) for lk, _, _ in links}
 
     def service_ground(now_us: int, silent: bool = False, heartbeat: bool = True) -> None:
         for link, sock, remote in links:

@@ -45,8 +45,9 @@ def rss_mb(pid: int) -> float:
 
 class Stack:
     def __init__(self, instance: int, lockstep_max: bool = True, plant_args=(), autopilot_args=(),
-                 start_autopilot: bool = True):
+                 start_autopilot: bool = True, autopilot_prefix=()):
         self.instance = instance
+        self.autopilot_prefix = list(autopilot_prefix)  # interpreter options before `-m autopilot.main`
         self.lockstep_max = lockstep_max
         self.plant_args = list(plant_args)
         self.autopilot_args = list(autopilot_args)
@@ -66,7 +67,7 @@ class Stack:
                               *speed, *self.plant_args])
         time.sleep(1.0)
         if self.start_autopilot:
-            self._start("autopilot", [py, "-m", "autopilot.main", "--instance", i,
+            self._start("autopilot", [py, *self.autopilot_prefix, "-m", "autopilot.main", "--instance", i,
                                       "--params-file", str(self.dir / "params.txt"), *self.autopilot_args])
         return self
 

@@ -172,8 +172,10 @@ def run_ground(a) -> dict:
     # A fuzzed MANUAL_CONTROL is pilot input to the vehicle as much as a real one, and its loss then
     # returns the vehicle (NAV_RCL_ACT, as PX4): right, but the hover-drift comparison could not tell
     # that flight from damage, so the RC-loss action is off here (the failsafe has its own tests).
+    # The fuzz must reach the handlers, not the kernel's drops: a receive budget (autopilot/main.py
+    # RxBudget) of half a core per link, so every frame sent is read.
     with Stack(a.instance, lockstep_max=True,
-               autopilot_args=["--speed-factor", "30", "--set", "NAV_RCL_ACT=0"]) as st:
+               autopilot_args=["--speed-factor", "30", "--set", "NAV_RCL_ACT=0", "--ground-rx-share", "0.5"]) as st:
         gs = st.ground()
         gs.take_off(2.0)
         upload_mission(gs)
@@ -357,7 +359,7 @@ def main() -> None:
     ap.add_argument("--instance", type=int, default=2, help="hover stack instance (plant I+1, sim link I+2)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--hover-s", type=float, default=10.0, help="sensor seconds per hover-drift window")
-    ap.add_argument("--rate", type=float, default=1500.0, help="ground frames per second per port (the autopilot's receive budget, autopilot/main.py RxBudget, takes them all at this rate)")
+    ap.add_argument("--rate", type=float, default=1500.0, help="ground frames per second per port (the autopilot runs with --ground-rx-share 0.5 here, so its receive budget takes them all)")
     ap.add_argument("--only", default="plant,simlink,api,gcs")
     a = ap.parse_args()
     a.only = set(a.only.split(","))

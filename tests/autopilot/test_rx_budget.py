@@ -23,3 +23,11 @@ def test_the_budget_refills_at_its_share_of_the_wall_clock_up_to_the_burst():
     b._last -= 2.0  # two seconds later (the clock moved, not the test)
     b.refill()
     assert b.left() and b.tokens_s == 0.01  # capped at the burst
+
+
+def test_a_ground_receive_share_outside_0_to_1_is_refused_with_one_line(capsys):
+    from autopilot.main import main
+
+    for bad in ("0", "1.5", "nan", "-0.1"):
+        assert main(["--ground-rx-share", bad, "--duration", "1"]) == 2
+        assert "--ground-rx-share must be within 0..1" in capsys.readouterr().err
