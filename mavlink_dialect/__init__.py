@@ -391,11 +391,20 @@ _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 
 
-def _crc16(body: bytes, crc_extra: int) -> int:
+_EXTRA_BYTES = [bytes((i,)) for i in range(256)]
+
+
+def frame_crc(body, extra: bytes) -> int:
+    """MAVLink's CRC of `body` (a frame after its magic byte, up to its CRC) and the message's
+    CRC_EXTRA as one byte `extra`: the C mcrf4xx continued over it (no concatenated copy)."""
     m = mavlink
     if m.mcrf4xx is not None:
-        return m.mcrf4xx(body + bytes((crc_extra,)), 0xFFFF)
-    return m.x25crc(bytearray(body) + bytearray((crc_extra,))).crc
+        return m.mcrf4xx(extra, m.mcrf4xx(body, 0xFFFF))
+    return m.x25crc(bytearray(body) + bytearray(extra)).crc
+
+
+def _crc16(body: bytes, crc_extra: int) -> int:
+    return frame_crc(body, _EXTRA_BYTES[crc_extra])
 
 
 def _layout(msg_id: int):

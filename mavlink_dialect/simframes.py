@@ -24,16 +24,11 @@ import struct
 from collections import namedtuple
 from typing import Any, Callable, Iterable
 
-from mavlink_dialect import Codec, mavlink
+from mavlink_dialect import Codec, frame_crc, mavlink
 
 _HEADER = struct.Struct("<BBBBBBHB")  # len, incompat, compat, seq, sysid, compid, msgid (24 bit)
 _CRC = struct.Struct("<H")
 _MAGIC_V2 = 0xFD
-
-
-def _crc16(body: bytes, crc_extra: int) -> int:
-    return mavlink.mcrf4xx(body + bytes((crc_extra,)), 0xFFFF) if mavlink.mcrf4xx is not None else \
-        mavlink.x25crc(bytearray(body) + bytearray((crc_extra,))).crc
 
 
 class _Layout:
@@ -47,6 +42,7 @@ class _Layout:
         self.msg_id = msg_id
         self.name = msgtype.msgname
         self.crc_extra = msgtype.crc_extra
+        self.extra = bytes((msgtype.crc_extra,))
         self.struct = msgtype.unpacker
         self.size = msgtype.unpacker.size
         names = list(msgtype.fieldnames)
@@ -67,10 +63,10 @@ class _Layout:
             w = wire_of[k]
             parts.append(f"t[{starts[w]}]" if lengths[w] == 1 else f"t[{starts[w]}:{starts[w] + lengths[w]}]")
         src += f"def fields(t):\n    return ({', '.join(parts)},)\n"
-        ns: dict[str, Any] = {"_s": msgtype.unpacker}
-        exec(src, ns)  # noqa: S102 - the source is built from the generated field tables only
-        self.pack_payload: Callable[..., bytes] = ns["pack"]
-        self.fields: Callable[[tuple], tuple] = ns["fields"]
+        # make(payload tuple, sysid, compid) -> the message tuple, built without namedtuple's
+        # keyword-handling constructor (tuple.__new__ directly: this runs thousands of times a second)
+        src += f"def make(t, s, c):\n    return _new(_M, ({', '.join(parts)}, s, c))\n"
+        ns: dict[str, Any] = {"_s": msgtype.unpacker, "_new": tuple.__new__}
         # the sender's ids ride along as two trailing fields (a tuple subclass has no other room)
         base = namedtuple(self.name.title().replace("_", ""), [*args, "src_system_", "src_component_"])  # noqa: PYI024
         msg_id_, name_ = msg_id, self.name
@@ -92,6 +88,13 @@ class _Layout:
 
         Message.__name__ = base.__name__
         self.message = Message
+        ns["_M"] = Message
+        exec(src, ns)  # noqa: S102 - the source is built from the generated field tables only
+        self.pack_payload: Callable[..., bytes] = ns["pack"]
+        self.fields: Callable[[tuple], tuple] = ns["fields"]
+        self.make: Callable[[tuple, int, int], tuple] = ns["make"]
+        # zero bytes that restore a payload MAVLink 2 truncated to `n` bytes
+        self.padding = [bytes(self.size - n) for n in range(self.size + 1)]
 
 
 class SimFrames:
@@ -108,18 +111,19 @@ class SimFrames:
     def packer(self, msg_id: int) -> Callable[..., bytes]:
         """A function of the message's fields (pymavlink's names and order) returning its frame."""
         lay = self._layouts[msg_id]
-        pack_payload, crc_extra, codec = lay.pack_payload, lay.crc_extra, self.codec
+        pack_payload, extra, codec = lay.pack_payload, lay.extra, self.codec
         mav = codec.mav
         msg_class = mavlink.mavlink_map[msg_id]
+        id_lo, id_hi = msg_id & 0xFFFF, msg_id >> 16
+        header, crc_pack = _HEADER.pack, _CRC.pack
 
         def pack(*args, **kwargs) -> bytes:
             if mav.signing.sign_outgoing:  # the Codec signs: let it build the frame
                 return codec.pack(msg_class(*args, **kwargs))
             payload = pack_payload(*args, **kwargs).rstrip(b"\0") or b"\0"  # MAVLink 2 drops trailing zeros
             seq = mav.seq
-            body = _HEADER.pack(len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF,
-                                msg_id >> 16) + payload
-            frame = b"\xfd" + body + _CRC.pack(_crc16(body, crc_extra))
+            body = header(len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, id_lo, id_hi) + payload
+            frame = b"\xfd" + body + crc_pack(frame_crc(body, extra))
             mav.seq = (seq + 1) % 256
             codec.packets_sent += 1
             codec.bytes_sent += len(frame)
@@ -139,44 +143,42 @@ class SimFrames:
                 return self._to_codec(data)
             self._codec_holds = False
         buf = self._buf
-        buf += data
+        if buf:  # the start of a fast frame held from the last call
+            buf += data
+            data = bytes(buf)
+            del buf[:]
         out: list = []
-        pos, end = 0, len(buf)
+        pos, end = 0, len(data)
         layouts = self._layouts
         ignore = codec.ignore_ids
+        crc16 = frame_crc
         while pos < end:
-            if buf[pos] != _MAGIC_V2 or (end - pos >= 3 and buf[pos + 2] != 0):
+            if data[pos] != _MAGIC_V2 or (end - pos >= 3 and data[pos + 2] != 0):
                 break  # not an unsigned MAVLink 2 frame: the Codec's
             if end - pos < 10:
                 break  # header incomplete: wait (below)
-            msg_id = buf[pos + 7] | (buf[pos + 8] << 8) | (buf[pos + 9] << 16)
-            lay = layouts.get(msg_id)
+            lay = layouts.get(data[pos + 7] | (data[pos + 8] << 8) | (data[pos + 9] << 16))
             if lay is None:
                 break
-            mlen = buf[pos + 1]
-            size = mlen + 12
-            if end - pos < size:
+            mlen = data[pos + 1]
+            crc_at = pos + mlen + 10
+            if end < crc_at + 2:
                 break
-            body = bytes(buf[pos + 1 : pos + size - 2])
-            if buf[pos + size - 2] | (buf[pos + size - 1] << 8) != _crc16(body, lay.crc_extra):
+            if data[crc_at] | (data[crc_at + 1] << 8) != crc16(data[pos + 1 : crc_at], lay.extra):
                 break
-            pos += size
             codec.packets_received += 1
-            codec.bytes_received += size
-            if msg_id in ignore:
+            codec.bytes_received += mlen + 12
+            if lay.msg_id in ignore:
                 codec.ignored += 1
-                continue
-            payload = body[9:]
-            if mlen < lay.size:
-                payload += bytes(lay.size - mlen)
-            elif mlen > lay.size:
-                payload = payload[: lay.size]
-            out.append(lay.message(*lay.fields(lay.struct.unpack(payload)), body[4], body[5]))
-            self.fast_parsed += 1
-        rest = bytes(buf[pos:])
-        del buf[:]
-        if not rest:
+            else:
+                t = lay.struct.unpack_from(data, pos + 10) if mlen >= lay.size else \
+                    lay.struct.unpack(data[pos + 10 : crc_at] + lay.padding[mlen])
+                out.append(lay.make(t, data[pos + 5], data[pos + 6]))
+                self.fast_parsed += 1
+            pos = crc_at + 2
+        if pos == end:
             return out
+        rest = data[pos:]
         if rest[0] == _MAGIC_V2 and len(rest) < 280 and self._may_be_partial_fast(rest):
             buf += rest  # the start of a fast frame: wait for the rest of it
             return out
