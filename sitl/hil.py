@@ -67,17 +67,21 @@ class ActuatorCommand(NamedTuple):
     lockstep: bool
 
 
-def _clamp(x: float, lo: float, hi: float) -> float:
-    return lo if not (x >= lo) else (hi if x > hi else x)  # NaN -> lo
-
-
 def decode_actuators(msg, servo_torque_max_nm: float) -> ActuatorCommand:
+    """Rotors 0..1 (0 when disarmed), servo torques -1..1 of full scale; NaN -> 0 (rotor) or no torque.
+    Unrolled over ROTOR_CHANNELS (0-3) and JOINT_CHANNELS (4, 5): this runs every lockstep step."""
     c = msg.controls
     armed = bool(msg.mode & MODE_FLAG_ARMED)
-    rotors = tuple(_clamp(float(c[i]), 0.0, 1.0) for i in ROTOR_CHANNELS) if armed else (0.0, 0.0, 0.0, 0.0)
-    tau = tuple(_clamp(float(c[i]), -1.0, 1.0) * servo_torque_max_nm if c[i] == c[i] else 0.0
-                for i in JOINT_CHANNELS)
-    return ActuatorCommand(int(msg.time_usec), rotors, tau, armed, bool(msg.flags & FLAG_LOCKSTEP))
+    if armed:
+        u0, u1, u2, u3 = c[0], c[1], c[2], c[3]
+        rotors = (0.0 if not u0 > 0.0 else (1.0 if u0 > 1.0 else u0), 0.0 if not u1 > 0.0 else (1.0 if u1 > 1.0 else u1),
+                  0.0 if not u2 > 0.0 else (1.0 if u2 > 1.0 else u2), 0.0 if not u3 > 0.0 else (1.0 if u3 > 1.0 else u3))
+    else:
+        rotors = (0.0, 0.0, 0.0, 0.0)
+    t0, t1 = c[4], c[5]
+    tau = ((-1.0 if t0 < -1.0 else (1.0 if t0 > 1.0 else t0)) * servo_torque_max_nm if t0 == t0 else 0.0,
+           (-1.0 if t1 < -1.0 else (1.0 if t1 > 1.0 else t1)) * servo_torque_max_nm if t1 == t1 else 0.0)
+    return ActuatorCommand(msg.time_usec, rotors, tau, armed, bool(msg.flags & FLAG_LOCKSTEP))
 
 
 @dataclass

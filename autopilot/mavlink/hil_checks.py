@@ -40,11 +40,10 @@ TRUTH_POS_MAX_M = 1_000_000.0
 
 
 def _bad_vector(name: str, values, limit: float) -> str | None:
+    lo = -limit
     for v in values:
-        if not math.isfinite(v):
-            return f"{name} not finite"
-        if abs(v) > limit:
-            return f"{name} {v:.6g} beyond +-{limit:.6g}"
+        if not lo <= v <= limit:  # NaN compares false too: one test per value on the good path
+            return f"{name} not finite" if not math.isfinite(v) else f"{name} {v:.6g} beyond +-{limit:.6g}"
     return None
 
 
@@ -56,13 +55,17 @@ def _bad_range(name: str, v: float, lo: float, hi: float) -> str | None:
     return None
 
 
+_QUAT_NORM2 = (QUAT_NORM[0] ** 2, QUAT_NORM[1] ** 2)
+
+
 def bad_quaternion(name: str, q) -> str | None:
-    if not all(math.isfinite(x) for x in q):
+    w, x, y, z = q
+    n2 = w * w + x * x + y * y + z * z
+    if _QUAT_NORM2[0] <= n2 <= _QUAT_NORM2[1]:  # false for NaN and Inf as well
+        return None
+    if not all(math.isfinite(c) for c in q):
         return f"{name} not finite"
-    n = math.sqrt(sum(x * x for x in q))
-    if not QUAT_NORM[0] <= n <= QUAT_NORM[1]:
-        return f"{name} norm {n:.6g} is not 1"
-    return None
+    return f"{name} norm {math.sqrt(n2):.6g} is not 1"
 
 
 def bad_imu(m) -> str | None:

@@ -51,6 +51,7 @@ from autopilot.topics import ActuatorOutputs
 # The contract with the plant (tests/contract checks sitl/hil.py agrees).
 ROTOR_CHANNELS = (0, 1, 2, 3)
 JOINT_CHANNELS = (4, 5)
+_UNUSED_CONTROLS = (0.0,) * 10  # channels 6-15
 MODE_FLAG_ARMED = 128
 MODE_FLAG_CUSTOM = 1
 FLAG_LOCKSTEP = 1
@@ -361,12 +362,16 @@ class SimLink:
         return self._actuators(t, out)
 
     def _actuators(self, t: int, out: ActuatorOutputs) -> bytes:
-        controls = [0.0] * 16
         rotor_cmd, joint_tau = self.failures.outputs(t, out.rotor_cmd, out.joint_tau_nm)
-        for ch, u in zip(ROTOR_CHANNELS, rotor_cmd):
-            controls[ch] = u if math.isfinite(u) else 0.0
-        for ch, tau in zip(JOINT_CHANNELS, joint_tau):
-            controls[ch] = max(-1.0, min(1.0, tau / self.tau_max_nm)) if math.isfinite(tau) else 0.0
+        # ROTOR_CHANNELS 0-3 and JOINT_CHANNELS 4, 5, unrolled (every lockstep step): rotors as
+        # commanded (non-finite -> 0), servo torques as a fraction of AM_TAU_MAX_NM within -1..1.
+        u0, u1, u2, u3 = rotor_cmd
+        j0, j1 = joint_tau[0] / self.tau_max_nm, joint_tau[1] / self.tau_max_nm
+        isfinite = math.isfinite
+        controls = [u0 if isfinite(u0) else 0.0, u1 if isfinite(u1) else 0.0,
+                    u2 if isfinite(u2) else 0.0, u3 if isfinite(u3) else 0.0,
+                    (-1.0 if j0 < -1.0 else (1.0 if j0 > 1.0 else j0)) if isfinite(j0) else 0.0,
+                    (-1.0 if j1 < -1.0 else (1.0 if j1 > 1.0 else j1)) if isfinite(j1) else 0.0, *_UNUSED_CONTROLS]
         self.last_controls = controls
         self.stats.actuator_replies += 1
         return self._pack_actuators(time_usec=t, controls=controls,
