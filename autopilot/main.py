@@ -52,8 +52,8 @@ from autopilot.params import PRESETS, ParamError, ParamStore
 from autopilot.recording import AUTOPILOT_COLUMNS, autopilot_row
 from autopilot.scenario import ScenarioError, load_autopilot_scenario
 from autopilot.ulog import FlightLogger
-from clitools import fail, parse_param_sets, run_app
-from mavlink_dialect.lockstep import WAIT_POLICIES, WaitPolicy
+from clitools import fail, parse_param_sets, pin_to_cpu, run_app, usable_cpus
+from mavlink_dialect.lockstep import WAIT_POLICIES, WaitPolicy, resolve_wait_policy
 
 SIM_BASE_PORT = 4560
 GROUND_RX_SHARE = 0.02  # of the wall clock, per ground link (RxBudget; bench/bench_flood.py)
@@ -181,8 +181,10 @@ def main_command(
     duration: Annotated[float | None, typer.Option(help="Stop after S seconds of sensor time.")] = None,
     record: Annotated[Path | None, typer.Option(help="Write the flight record (.npy) here at exit.")] = None,
     timing: Annotated[Path | None, typer.Option(help="Write wall-clock loop periods (JSON) here at exit.")] = None,
-    lockstep_wait: Annotated[str, typer.Option(help="Sim link: how to wait for each sample: adaptive | spin | "
-                                                    "block (mavlink_dialect/lockstep.py).")] = "adaptive",
+    lockstep_wait: Annotated[str, typer.Option(help="Sim link: how to wait for each sample: auto | adaptive | "
+                                                    "spin | block (mavlink_dialect/lockstep.py).")] = "auto",
+    cpu: Annotated[int | None, typer.Option(help="Run on this CPU only (with the plant on the same CPU, lockstep "
+                                                 "needs one CPU: mavlink_dialect/lockstep.py).")] = None,
     spin_us: Annotated[float, typer.Option(help="Sim link: the longest spin for a sample before sleeping (wake-up "
                                                 "latency vs CPU; 2500 keeps real-time jitter lowest).")] = 200.0,
     ground: Annotated[bool, typer.Option("--ground/--no-ground", help="Serve the ground links (UDP, as PX4).")] = True,
@@ -260,6 +262,8 @@ def main_command(
         fail(f"--spin-us must be within 0..100000, got {spin_us}")
     if lockstep_wait not in WAIT_POLICIES:
         fail(f"unknown --lockstep-wait {lockstep_wait!r} (choose from {', '.join(WAIT_POLICIES)})")
+    pin_to_cpu(cpu)
+    lockstep_wait = resolve_wait_policy(lockstep_wait, len(usable_cpus()))
     if not (math.isfinite(speed_factor) and speed_factor >= 0):
         fail(f"--speed-factor must be >= 0, got {speed_factor}")
     if not (math.isfinite(ground_rx_share) and 0 < ground_rx_share <= 1):

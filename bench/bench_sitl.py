@@ -1,9 +1,13 @@
 """Benchmark: in-process against two processes in lockstep, side by side, for every lockstep wait
-policy, on a quiet machine and with a CPU hog pinned on the other core; and a real-time run with
-the autopilot's loop periods.
+policy and with both processes pinned on one CPU, on a quiet machine and with a CPU hog pinned on
+the other core; and a real-time run with the autopilot's loop periods.
 
     python bench/bench_sitl.py [--duration S] [--repeat N] [--scenarios paper,tuned_estimated]
-                               [--policies adaptive,spin,block] [--no-hog] [--realtime S] [--instance I]
+                               [--policies one-cpu,adaptive,spin,block] [--no-hog] [--realtime S] [--instance I]
+
+Paths: `adaptive`, `spin`, `block` are the two processes free to run on any CPU with that
+`--lockstep-wait` (`adaptive` is what `auto`, the default, picks there); `one-cpu` is both run with
+`--cpu C` on the first CPU (never the hog's) and the default `auto`, which picks `block` there.
 
 Each repetition measures, back to back, the in-process run and one lockstep run per policy, so a
 ratio compares runs seconds apart; the table gives the median ratio and its spread (min..max)
@@ -31,7 +35,7 @@ from sim.runner import run  # noqa: E402
 from sim.scenario import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-POLICIES = ("adaptive", "spin", "block")
+POLICIES = ("one-cpu", "adaptive", "spin", "block")
 HOG_SRC = "import os, sys\nos.sched_setaffinity(0, {int(sys.argv[1])})\nwhile True:\n    pass\n"
 
 
@@ -63,7 +67,7 @@ def two_process(scenario: str, duration_s: float, instance: int, plant_args: lis
 def lockstep_rtf(scenario: str, duration_s: float, instance: int, policy: str) -> float:
     """The plant's in-flight real-time factor; another instance if this one's ports are taken
     (other work on the machine may be using them)."""
-    wait = ["--lockstep-wait", policy]
+    wait = ["--cpu", str(min(os.sched_getaffinity(0)))] if policy == "one-cpu" else ["--lockstep-wait", policy]
     for inst in [instance, *(i for i in range(3, 10) if i != instance)]:
         plant_out, _ = two_process(scenario, duration_s, inst, ["--lockstep-max", *wait], wait)
         if "is busy" in plant_out:
@@ -142,10 +146,11 @@ def main() -> None:
                       f"({min(vals):6.1f}..{max(vals):6.1f}) {r:>30s}")
     for scen in scenarios:
         for load, target in (("quiet", 0.6), ("hog", 0.3)):
-            if (load, scen, policies[0]) in ratio:
-                med = statistics.median(ratio[(load, scen, policies[0])])
-                print(f"{scen}, {load}: lockstep ({policies[0]}) / in-process = {med:.3f} "
-                      f"(target >= {target}): {'PASS' if med >= target else 'BELOW TARGET'}")
+            for pol in policies:
+                if (load, scen, pol) in ratio and pol in ("one-cpu", "adaptive"):
+                    med = statistics.median(ratio[(load, scen, pol)])
+                    print(f"{scen}, {load}: lockstep ({pol}) / in-process = {med:.3f} "
+                          f"(target >= {target}): {'PASS' if med >= target else 'BELOW TARGET'}")
     if a.realtime > 0:
         with tempfile.TemporaryDirectory() as tmp:
             timing = Path(tmp) / "timing.json"

@@ -6,6 +6,7 @@ usage panel, no traceback), the way a ground-station user scripting these tools 
 
 from __future__ import annotations
 
+import os
 import sys
 
 import typer
@@ -56,3 +57,24 @@ def run_app(app: typer.Typer, prog: str, argv: list[str] | None = None) -> int:
         print(f"{prog}: error: {' '.join(str(msg).split())}", file=sys.stderr)
         return int(getattr(e, "exit_code", 2) or 2)
     return int(rv) if isinstance(rv, int) else 0
+
+
+def usable_cpus() -> set[int]:
+    """The CPUs this process may run on (its affinity mask; every CPU where there is none)."""
+    try:
+        return set(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return set(range(os.cpu_count() or 1))
+
+
+def pin_to_cpu(cpu: int | None) -> None:
+    """`--cpu N`: run this process on CPU N only (a one-line UserError if it cannot)."""
+    if cpu is None:
+        return
+    allowed = usable_cpus()
+    if cpu not in allowed:
+        fail(f"--cpu {cpu}: not a CPU this process may use (usable: {', '.join(map(str, sorted(allowed)))})")
+    try:
+        os.sched_setaffinity(0, {cpu})
+    except (AttributeError, OSError) as e:
+        fail(f"--cpu {cpu}: cannot pin the process ({e})")

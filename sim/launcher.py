@@ -43,7 +43,7 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from clitools import fail, run_app
+from clitools import fail, run_app, usable_cpus
 from mavlink_dialect.lockstep import WAIT_POLICIES
 
 SIM_BASE_PORT = 4560
@@ -146,8 +146,10 @@ def main_command(
     fc_latency_ms: Annotated[float | None, typer.Option(help="--companion: added FC-link latency (ms).")] = None,
     fc_jitter_ms: Annotated[float | None, typer.Option(help="--companion: added FC-link jitter (ms).")] = None,
     fc_loss: Annotated[float | None, typer.Option(help="--companion: FC-link datagram loss (0..1).")] = None,
-    lockstep_wait: Annotated[str, typer.Option(help="How both processes wait for each other: adaptive | spin | "
-                                                    "block.")] = "adaptive",
+    lockstep_wait: Annotated[str, typer.Option(help="How both processes wait for each other: auto | adaptive | "
+                                                    "spin | block.")] = "auto",
+    cpu: Annotated[int | None, typer.Option(help="Run plant and autopilot on this one CPU (lockstep is serial: "
+                                                 "one CPU serves both, the others stay free).")] = None,
 ) -> None:
     """Run plant and autopilot as two processes on the PX4 simulator MAVLink API."""
     from sim.cli import prepare_out_dir
@@ -157,6 +159,8 @@ def main_command(
         fail(f"--instance must be 0..9, got {instance}")
     if lockstep_wait not in WAIT_POLICIES:
         fail(f"unknown --lockstep-wait {lockstep_wait!r} (choose from {', '.join(WAIT_POLICIES)})")
+    if cpu is not None and cpu not in usable_cpus():
+        fail(f"--cpu {cpu}: not a CPU this process may use (usable: {', '.join(map(str, sorted(usable_cpus())))})")
     if not lockstep_max and not (math.isfinite(speed_factor) and speed_factor > 0):
         fail(f"--speed-factor must be positive, got {speed_factor}")
     if duration is not None and not (math.isfinite(duration) and duration > 0):
@@ -231,6 +235,9 @@ def main_command(
     ap_argv += ["--speed-factor", "30" if lockstep_max else repr(speed_factor)]
     plant_argv += ["--lockstep-wait", lockstep_wait]
     ap_argv += ["--lockstep-wait", lockstep_wait]
+    if cpu is not None:
+        plant_argv += ["--cpu", str(cpu)]
+        ap_argv += ["--cpu", str(cpu)]
     if seed is not None:
         plant_argv += ["--seed", str(seed)]
     if viewer:

@@ -25,8 +25,8 @@ from typing import Annotated
 
 import typer
 
-from clitools import fail, run_app
-from mavlink_dialect.lockstep import WAIT_POLICIES
+from clitools import fail, pin_to_cpu, run_app, usable_cpus
+from mavlink_dialect.lockstep import WAIT_POLICIES, resolve_wait_policy
 from sitl.model.presets import PRESETS
 from sitl.plant import KEYFRAMES, Plant
 from sitl.scenario import PlantScenario, ScenarioError, load_plant_scenario
@@ -74,8 +74,10 @@ def main_command(
     serial: Annotated[str | None, typer.Option("--serial", help="Serve a serial port (HITL): DEVICE[:BAUD].")] = None,
     servo_bus: Annotated[Path | None, typer.Option(help="Put the arm's servos on a Dynamixel bus: a "
                                                         "pseudo-terminal linked at this path.")] = None,
-    lockstep_wait: Annotated[str, typer.Option(help="Lockstep: how to wait for each reply: adaptive | spin | "
-                                                    "block (mavlink_dialect/lockstep.py).")] = "adaptive",
+    lockstep_wait: Annotated[str, typer.Option(help="Lockstep: how to wait for each reply: auto | adaptive | spin | "
+                                                    "block (mavlink_dialect/lockstep.py).")] = "auto",
+    cpu: Annotated[int | None, typer.Option(help="Run on this CPU only (with the autopilot on the same CPU, "
+                                                 "lockstep needs one CPU: mavlink_dialect/lockstep.py).")] = None,
     spin_us: Annotated[float, typer.Option(help="Lockstep: the longest spin for a reply before sleeping.")] = 200.0,
     on_reconnect: Annotated[str, typer.Option(help="What a flight stack connecting after another one finds: "
                                               "resume (the vehicle as it was) | reset (back to the start).")] = "resume",
@@ -131,6 +133,8 @@ def main_command(
         fail(f"--spin-us must be within 0..100000, got {spin_us}")
     if lockstep_wait not in WAIT_POLICIES:
         fail(f"unknown --lockstep-wait {lockstep_wait!r} (choose from {', '.join(WAIT_POLICIES)})")
+    pin_to_cpu(cpu)
+    lockstep_wait = resolve_wait_policy(lockstep_wait, len(usable_cpus()))
     device, baud = parse_serial(serial) if serial is not None else (None, 921600)
     cfg = ServerConfig(instance=instance, speed_factor=speed_factor, lockstep_timeout_s=lockstep_timeout,
                        pace_spin_s=pace_spin_ms * 1e-3, spin_s=spin_us * 1e-6, wait_policy=lockstep_wait,

@@ -7,6 +7,7 @@ same seed are identical; and the plant survives its flight stack being SIGKILLed
 
 from __future__ import annotations
 
+import os
 import random
 import re
 import signal
@@ -60,10 +61,10 @@ def stop(proc: subprocess.Popen, sig=signal.SIGTERM, timeout_s: float = 10.0) ->
             proc.wait()
 
 
-def launch(scenario: str, out: Path, instance: int | None = None) -> subprocess.CompletedProcess:
+def launch(scenario: str, out: Path, instance: int | None = None, extra: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
     instance = free_instance() if instance is None else instance
     argv = [sys.executable, "-m", "sim.launcher", "--scenario", scenario, "--lockstep-max",
-            "--duration", str(DURATION_S), "--out", str(out), "--instance", str(instance)]
+            "--duration", str(DURATION_S), "--out", str(out), "--instance", str(instance), *extra]
     p = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         so, se = p.communicate(timeout=90)
@@ -85,11 +86,11 @@ _in_process: dict[str, dict] = {}
 
 @pytest.fixture(scope="module")
 def lockstep_run(tmp_path_factory):
-    def get(scenario: str, tag: str = "") -> tuple[Path, subprocess.CompletedProcess]:
+    def get(scenario: str, tag: str = "", extra: tuple[str, ...] = ()) -> tuple[Path, subprocess.CompletedProcess]:
         key = scenario + tag
         if key not in _runs:
             out = tmp_path_factory.mktemp(f"sitl_{scenario}{tag}")
-            res = launch(scenario, out / "run")
+            res = launch(scenario, out / "run", extra=extra)
             assert res.returncode == 0, f"amv-sitl failed ({res.returncode}):\n{res.stdout}\n{res.stderr}"
             _runs[key] = (out / "run", res)
         return _runs[key]
@@ -148,12 +149,19 @@ def test_tuned_estimated_lockstep_stays_close_to_the_in_process_run(lockstep_run
     assert "0 lockstep misses" in res.stdout
 
 
-def test_two_lockstep_runs_with_the_same_seed_are_identical(lockstep_run):
-    a, _ = lockstep_run("paper")
-    b, _ = lockstep_run("paper", "_again")
+def test_two_lockstep_runs_with_the_same_seed_are_identical_free_or_pinned_on_one_cpu(lockstep_run):
+    """The second run has both processes on one CPU (`--cpu`), where `auto` blocks instead of
+    spinning: how the processes wait never changes what they compute."""
+    a, res_a = lockstep_run("paper")
+    cpu = min(os.sched_getaffinity(0))
+    b, res_b = lockstep_run("paper", "_one_cpu", ("--cpu", str(cpu)))
     ta, tb = (a / "timeseries.csv").read_bytes(), (b / "timeseries.csv").read_bytes()
     assert len(ta) > 10_000
     assert ta == tb, "two lockstep runs with the same seed differ"
+    pinned = res_b.stdout + res_b.stderr
+    assert "block wait:" in pinned and " 0 lockstep misses" in pinned, pinned
+    free = res_a.stdout + res_a.stderr
+    assert ("adaptive wait:" in free) == (len(os.sched_getaffinity(0)) > 1), free
 
 
 # -- the flight stack dies mid-flight ----------------------------------------------------------------

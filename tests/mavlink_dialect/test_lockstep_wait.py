@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from mavlink_dialect.lockstep import MAX_BACKOFF_WAITS, WaitPolicy
+from mavlink_dialect.lockstep import MAX_BACKOFF_WAITS, WaitPolicy, resolve_wait_policy
 
 
 def test_block_never_spins_and_spin_always_does():
@@ -53,7 +53,17 @@ def test_adaptive_returns_to_spinning_when_a_probe_succeeds():
     assert all(w.window_s() > 0 and (w.spun(True) is None) for _ in range(10))
 
 
-@pytest.mark.parametrize("mode, spin", [("sometimes", 1e-4), ("spin", -1.0), ("adaptive", float("nan"))])
+def test_auto_blocks_on_one_cpu_and_adapts_on_several():
+    """Pinned to one CPU (the peer on the same CPU) a spin holds the CPU the reply needs: block."""
+    assert resolve_wait_policy("auto", 1) == "block"
+    assert resolve_wait_policy("auto", 2) == "adaptive"
+    assert [resolve_wait_policy(m, 1) for m in ("adaptive", "spin", "block")] == ["adaptive", "spin", "block"]
+    with pytest.raises(ValueError):
+        resolve_wait_policy("sometimes", 2)
+
+
+@pytest.mark.parametrize("mode, spin", [("sometimes", 1e-4), ("spin", -1.0), ("adaptive", float("nan")),
+                                        ("auto", 1e-4)])
 def test_bad_settings_are_refused(mode, spin):
     with pytest.raises(ValueError):
         WaitPolicy(mode, spin)
