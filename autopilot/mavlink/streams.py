@@ -137,6 +137,7 @@ class LinkStreams:
         self.last_sample: dict[int, object] = {}  # unlimited streams: stamp of the last sample sent
         self._heap: list[tuple[int, int]] | None = None  # (due us, id) of the interval streams
         self._unlimited: list[int] = []
+        self._shortest_us: int | None = None  # shortest_interval_us() until an interval changes
 
     def set_interval(self, msg_id: int, interval_us: float) -> None:
         if interval_us < 0:
@@ -150,6 +151,7 @@ class LinkStreams:
             self.intervals_us[msg_id] = max(MIN_INTERVAL_US, int(interval_us))
         self.next_due_us.pop(msg_id, None)
         self._heap = None
+        self._shortest_us = None
 
     def restart(self) -> None:
         """The vehicle's clock started again: every stream is due at the next poll."""
@@ -185,8 +187,11 @@ class LinkStreams:
         return out
 
     def shortest_interval_us(self) -> int:
-        ivs = [iv for iv in self.intervals_us.values() if iv > 0]
-        return min(ivs) if ivs else HEARTBEAT_INTERVAL_US
+        """Asked at every poll; computed again only after set_interval."""
+        if self._shortest_us is None:
+            ivs = [iv for iv in self.intervals_us.values() if iv > 0]
+            self._shortest_us = min(ivs) if ivs else HEARTBEAT_INTERVAL_US
+        return self._shortest_us
 
 
 class StreamService:
