@@ -1,7 +1,7 @@
 """Onboard flight log in PX4's ULog format (https://docs.px4.io/main/en/dev_log/ulog_file_format.html).
 
-One file per flight (arming to disarming, PX4's default SDLOG_MODE), written as a stream: header,
-flag bits, formats, info (`sys_name`, `ver_sw`, `ver_sw_release`, `ver_hw` = the simulator or
+One file per flight (arming to disarming, PX4's default SDLOG_MODE, and a 0.5 s tail:
+DISARM_TAIL_US), written as a stream: header, flag bits, formats, info (`sys_name`, `ver_sw`, `ver_sw_release`, `ver_hw` = the simulator or
 sensor rig actually connected, `sys_os_name`, `sys_mcu`), every parameter, then the topics and the
 logged messages (every STATUSTEXT the vehicle sends, at its severity).
 
@@ -151,9 +151,13 @@ INTERVAL_MS: dict[str, int | None] = {
     "estimator_status_flags": None, "end_effector_state": 20, "arm_joint_state": 20,
 }
 CHANGE_PERIOD_US = 1_000_000
+# The log goes on this long after the disarm, so that it shows the disarm itself (vehicle_status
+# arming_state 1) and the STATUSTEXTs that explain it, which the ground links send after the step
+# that disarmed (a failure detector's "motors off", a termination's reason).
+DISARM_TAIL_US = 500_000
 # PX4 nav_state numbers (vehicle_status.msg)
 NAV_STATE = {"MANUAL": 0, "ALTCTL": 1, "POSCTL": 2, "MISSION": 3, "LOITER": 4, "RTL": 5, "ACRO": 10,
-             "OFFBOARD": 14, "STABILIZED": 15, "TAKEOFF": 17, "LAND": 18, "FOLLOW_TARGET": 19, "ORBIT": 21}
+             "OFFBOARD": 14, "STABILIZED": 15, "DESCEND": 12, "TAKEOFF": 17, "LAND": 18, "FOLLOW_TARGET": 19, "ORBIT": 21}
 
 
 def _struct(fields) -> struct.Struct:
@@ -239,6 +243,8 @@ class FlightLogger:
         self._last_key: dict[str, object] = {}
         self._next_any = 0
         self._armed_us = 0
+        self._status_key = None
+        self._disarmed_us = None  # sensor time of the disarm while the log's tail is written
         self._takeoff_us = 0
         self._nav_us = 0
         self._nav = None
@@ -264,6 +270,7 @@ class FlightLogger:
         self._next_any = 0
         self._armed_us = now_us
         self._takeoff_us = 0
+        self._disarmed_us = None
 
     def close(self) -> None:
         if self.writer is not None:
@@ -285,8 +292,14 @@ class FlightLogger:
                 return
             self._open(now_us)
         elif not armed:
+            if self._disarmed_us is None:
+                self._disarmed_us = now_us
+            elif now_us - self._disarmed_us >= DISARM_TAIL_US:
+                self.close()
+                return
+        elif self._disarmed_us is not None:  # armed again within the tail: a flight of its own
             self.close()
-            return
+            self._open(now_us)
         if now_us < self._next_any:
             return
         nxt = now_us + CHANGE_PERIOD_US
@@ -299,13 +312,23 @@ class FlightLogger:
                         self._last_key[topic] = key
                         self._due[topic] = due = now_us + CHANGE_PERIOD_US
                 continue
-            if now_us >= due:
+            changed = topic == "vehicle_status" and self._status_changed()
+            if now_us >= due or changed:
                 self._log(topic, now_us, out)
                 step = interval * 1000
                 due = due + step if due and now_us - due < step else now_us + step
                 self._due[topic] = due
             nxt = min(nxt, due)
         self._next_any = nxt if all(i is not None for i in INTERVAL_MS.values()) else min(nxt, now_us + 20_000)
+
+    def _status_changed(self) -> bool:
+        """vehicle_status is also logged when arming, nav_state or the failsafe flag change (PX4's
+        commander publishes it on every change), so a log shows the moment a failsafe acted."""
+        c = self.vehicle.commander if self.vehicle is not None else None
+        key = (self.core.armed, self.nav(), c.failsafes.active if c is not None else False)
+        changed = key != self._status_key
+        self._status_key = key
+        return changed
 
     def _change_key(self, topic: str, now_us: int):
         c = self.vehicle.commander if self.vehicle is not None else None

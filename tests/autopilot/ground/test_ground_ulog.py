@@ -129,3 +129,36 @@ def test_ulog_info_lists_every_topic(flight_log):
     for topic in PX4_FIELDS:
         assert topic in r.stdout, topic
     assert "ver_hw: SITL_MUJOCO_PELICAN_ARM" in r.stdout
+
+
+def test_the_log_ends_after_the_disarm_with_the_text_that_explains_it(tmp_path, sim_factory):
+    """DISARM_TAIL_US: the disarm and its STATUSTEXT (sent by the ground links after the step that
+    disarmed) are in the flight's log; arming again within the tail starts a log of its own."""
+    from mavlink_dialect import mavlink as M
+
+    sim = sim_factory("ground")
+    log = FlightLogger(tmp_path, sim.core, sim.params, lambda: sim.commander.nav, vehicle=sim.vehicle)
+    sim.ground.on_statustext = log.message
+    step = sim.core.step
+
+    def logged_step(t):
+        out = step(t)
+        log.after_step(t, out)
+        return out
+
+    sim.core.step = logged_step
+    sim.fly(0.5)
+    assert sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    sim.fly(0.5)
+    assert sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == M.MAV_RESULT_ACCEPTED
+    sim.fly(0.2)  # (other params than the first time: an identical COMMAND_LONG would be a retransmission)
+    assert sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0).result == M.MAV_RESULT_ACCEPTED
+    sim.fly(0.5)
+    assert sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0).result == M.MAV_RESULT_ACCEPTED
+    sim.fly(1.0)
+    assert len(log.files) == 2 and log.writer is None
+    for path in log.files:
+        u = pyulog.ULog(str(path))
+        st = u.get_dataset("vehicle_status").data
+        assert st["arming_state"][0] == 2 and st["arming_state"][-1] == 1
+        assert "Disarmed by external command" in [m.message for m in u.logged_messages]
