@@ -18,7 +18,7 @@ changes, and arming is refused with "Arming denied: <the first one>". Sans-IO, o
 | MocapCheck (EST_AID 0) | motion capture missing, timed out or bad | |
 | GpsCheck (EST_AID 1) | no 3D fix, fewer than 6 satellites, eph above 3 m, timed out or bad | |
 | BaroCheck, MagCheck (EST_AID 1) | missing, timed out, stale or bad | |
-| EstimatorCheck | no valid position estimate (the reason: the aid that is missing or failing); before arming, an innovation test ratio (low-passed over 1 s) above COM_ARM_EKF_POS / _VEL / _HGT / _YAW ("horizontal position unstable", ...) | local_position_invalid, local_altitude_invalid |
+| EstimatorCheck | no valid position estimate (the reason: the aid that is missing or failing); before arming, an innovation test ratio (low-passed over 1 s) above COM_ARM_EKF_POS / _VEL / _HGT / _YAW ("horizontal position unstable", ...); before arming, a fused source rejected by its gate or reset onto its measurement in the last 1 s ("estimate not converged: ev_pos fusion failing ...") | local_position_invalid, local_altitude_invalid |
 | AccelBiasCheck | at rest, disarmed: the accelerometer's specific force, turned by the estimated attitude, is more than COM_ARM_EKF_AB from gravity (0.2 s mean): PX4's "High Accelerometer Bias"; here it is also how an accelerometer contradicting the motion capture shows | |
 | BatteryCheck | below BAT_CRIT_THR (BAT_LOW_THR: a warning only) | battery_low, battery_critical, battery_emergency |
 | OriginCheck | no global position origin yet | |
@@ -41,6 +41,7 @@ G_M_S2 = 9.80665
 INNOV_TAU_S = 1.0  # low-pass of the pre-flight innovation test ratios (EKF2 filters its pre-flight innovations)
 SERVO_ERR_TIME_US = 500_000
 SERVO_APPROACH_RAD_S = 0.05
+ESTIMATOR_SETTLE_US = 1_000_000  # after a reset onto a measurement, arming waits this long (EKF2's 1 s EV fail time)
 ENCODER_STREAM_SAMPLES = 50  # joint readings before an encoder timeout counts (the stream is established)
 ACC_BIAS_SAMPLES = 10  # the mean of the last 10 checks (0.2 s of the 50 Hz commander cycle)
 
@@ -194,16 +195,24 @@ class EstimatorCheck(Check):
         super().__init__(params, failures)
         self._filt: dict[str, float] = {}
         self._last: dict[str, int] = {}
+        self._reset_us: dict[str, int] = {}
 
     def run(self, ctx, report):
         core = ctx.core
         h = core.estimator_health(ctx.now_us)
         if h.problem or not core.state_valid:
             report.fail(h.problem or "no valid position estimate")
-        # Pre-flight innovation checks: only fused sources, low-passed, only while disarmed
+        # Pre-flight innovation checks: only fused sources, low-passed, only while disarmed; a reset
+        # starts the source's filter again (the innovation before it is not the new estimate's)
+        resets = dict(h.resets)
         for src in h.sources:
             last = self._last.get(src.name)
-            if src.fused and src.time_us != last:
+            reset_us = resets.get(src.name)
+            if reset_us is not None and reset_us != self._reset_us.get(src.name):
+                self._reset_us[src.name] = reset_us
+                self._filt.pop(src.name, None)
+                self._last[src.name] = src.time_us
+            elif src.fused and src.time_us != last:
                 dt = 0.0 if last is None else (src.time_us - last) * 1e-6
                 k = 1.0 if last is None else min(1.0, dt / INNOV_TAU_S)
                 f = self._filt.get(src.name, src.test_ratio)
@@ -212,6 +221,9 @@ class EstimatorCheck(Check):
             elif not src.fused:
                 self._filt.pop(src.name, None)
         if not ctx.armed and not h.problem:
+            not_converged = self._not_converged(h, ctx.now_us)
+            if not_converged:
+                report.fail(not_converged)
             for names, param, text in PREFLIGHT_INNOVATION:
                 worst = max((self._filt.get(n, 0.0) for n in names), default=0.0)
                 if worst > self.params[param]:
@@ -223,6 +235,23 @@ class EstimatorCheck(Check):
                 report.flag("local_position_invalid", why)
             if not h.height_valid:
                 report.flag("local_altitude_invalid", h.problem or "no height estimate")
+
+
+    @staticmethod
+    def _not_converged(h, now_us: int) -> str | None:
+        """A source being fused whose samples fail their gate, or one reset onto its measurement in
+        the last ESTIMATOR_SETTLE_US: the estimate disagrees with its aid (a stale velocity after
+        dead reckoning, a wrong accelerometer). EKF2 keeps such a vehicle on the ground through its
+        pre-flight innovation checks; here the reason is named."""
+        for name in h.rejected:
+            src = h.source(name)
+            ratio = f" (test ratio {src.test_ratio:.3g})" if src is not None else ""
+            return f"estimate not converged: {name} fusion failing, innovation rejected{ratio}"
+        recent = [(now_us - t, name) for name, t in h.resets if 0 <= now_us - t < ESTIMATOR_SETTLE_US]
+        if recent:
+            age_us, name = min(recent)
+            return f"estimate not converged: {name} reset onto its measurement {age_us * 1e-6:.1f} s ago"
+        return None
 
 
 class AccelBiasCheck(Check):
@@ -348,8 +377,10 @@ class MotorCheck(Check):
                 report.flag("fd_motor_failure", f"motor {i}")
 
 
+# The order is the order of the reasons: a sensor's own fault (the accelerometer's bias) is named
+# before the estimator's disagreement it causes.
 CHECKS: tuple[type[Check], ...] = (SensorLinkCheck, ImuCheck, MocapCheck, GpsCheck, BaroCheck, MagCheck,
-                                   EstimatorCheck, AccelBiasCheck, BatteryCheck, OriginCheck, JointEncoderCheck,
+                                   AccelBiasCheck, EstimatorCheck, BatteryCheck, OriginCheck, JointEncoderCheck,
                                    ServoCheck, MotorCheck)
 
 

@@ -22,8 +22,11 @@ innovation of each sample first and asks `decide()` what to do with it:
   (`_nb_ev_pos_reset_available` = 5). `reset_kind` says which it was: "jump" when the innovation
   stayed where it jumped to (the source moved: the controllers move their setpoints with the
   estimate, as PX4's), "drift" when it kept growing (the prediction ran away from a source that
-  agrees with itself: an IMU fault; the source is right about where the vehicle is, and the
-  setpoints stay).
+  agrees with itself: an IMU fault, or a velocity left wrong by one; the source is right about
+  where the vehicle is, and the setpoints stay). `reset_rate` is how fast the innovation grew over
+  the window: after a "drift" it is the velocity error of the prediction, which the estimator takes
+  out of its velocity with the position (a position-only reset kept the stale velocity, so the
+  prediction ran away again within the next second, forever).
 - A source that sends nothing for `timeout_us` stops being fused (EKF2: twice EV_MAX_INTERVAL for
   vision, GNSS_MAX_INTERVAL for GNSS, twice BARO_MAX_INTERVAL for the barometer).
 
@@ -49,7 +52,7 @@ EV_RESETS_IN_AIR = 5
 class SourceControl:
     __slots__ = ("name", "gate_sd", "timeout_us", "fail_us", "resets_in_air", "active", "time_us", "last_fuse_us",
                  "rejected", "ratio", "resets", "resets_left", "_window_us", "_prev", "stop_reason", "reset_kind",
-                 "_first")
+                 "_first", "reset_us", "reset_rate")
 
     def __init__(self, name: str, gate_sd: float, timeout_us: int, fail_us: int, resets_in_air: int | None = None):
         self.name = name
@@ -68,6 +71,8 @@ class SourceControl:
         self._prev: tuple | None = None  # (innovation, variance) of the previous rejected sample
         self._first: tuple | None = None  # (innovation, variance) of the first sample of the window
         self.reset_kind = ""
+        self.reset_us: int | None = None  # the last reset
+        self.reset_rate: tuple[float, ...] = ()  # how fast the innovation grew over the window (per axis, per s)
         self.stop_reason = ""
 
     def start_active(self, now_us: int) -> None:
@@ -131,6 +136,10 @@ class SourceControl:
                 self.resets += 1
                 self.reset_kind = "jump" if self._agree(innovation, innovation_var, obs_var, self._first, g2) \
                     else "drift"
+                span_s = (now_us - self._window_us) * 1e-6
+                self.reset_rate = tuple((y - y0) / span_s for y, y0 in zip(innovation, self._first[0])) \
+                    if span_s > 0 else tuple(0.0 for _ in innovation)
+                self.reset_us = now_us
                 self._clear()
                 return "reset"
         if self.active and failing:  # stop, but keep judging the samples' consistency for a reset

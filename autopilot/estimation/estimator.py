@@ -50,6 +50,7 @@ G_M_S2 = 9.80665
 EARTH_RADIUS_M = 6_371_000.0
 # WMM field at PX4's default home, gauss, NED (the magnetometer's reference direction).
 MAG_NED_REF_GAUSS = (0.2137, 0.0112, 0.4295)
+DRIFT_RESET_VEL_VAR = 0.25  # (m/s)^2: the velocity's variance after a drift reset (0.5 m/s, 1 sigma)
 
 
 class Estimator:
@@ -407,8 +408,11 @@ class Estimator:
     def _reset_axes(self, z, r_var: float, name: str, kind: str) -> None:
         """Reset the position (the axes given; None keeps one) onto a measurement. A "jump" (the
         source moved) is noted for the setpoints to follow; after a "drift" (the prediction ran
-        away) the measurement is where the vehicle really is, and the setpoints stay."""
+        away) the measurement is where the vehicle really is, and the setpoints stay; the velocity
+        is corrected by the innovation's growth rate (EKF2 resets velocity with position when it
+        starts again on a source after dead reckoning)."""
         jump2 = 0.0
+        rate = iter(self.ctl[name].reset_rate)  # one per measured axis, in order
         for i, (ax, p) in enumerate(zip(self.axes, z)):
             if p is None:
                 continue
@@ -417,6 +421,12 @@ class Estimator:
             if kind == "jump":
                 self._reset_dpos[i] += d
             ax.reset_position(p, r_var)
+            r = next(rate, 0.0)
+            if kind == "drift":
+                # The prediction ran away from a source that agrees with itself: its velocity is wrong
+                # by how fast the innovation grew. Take that out and leave the velocity uncertain, so
+                # the next samples (now inside the gate) finish the job.
+                ax.reset_velocity(ax.v + r, max(ax.P11, DRIFT_RESET_VEL_VAR))
         self.pos_reset_counter += 1
         self._say(f"{name}: position reset onto a consistent new measurement ({kind}, {math.sqrt(jump2):.2f} m)")
 
@@ -481,6 +491,7 @@ class Estimator:
             vel_accuracy_m_s=evh, pos_var_ned_m2=pvar, vel_var_ned_m2_s2=vvar, att_var_rad2=avar, sources=sources,
             problem=problem, aiding=tuple(c.name for c in ctl.values() if c.active), failing=failing,
             rejected=tuple(c.name for c in ctl.values() if c.rejected),
+            resets=tuple((c.name, c.reset_us) for c in ctl.values() if c.reset_us is not None),
             pos_reset_counter=self.pos_reset_counter, quat_reset_counter=self.quat_reset_counter)
 
 

@@ -164,6 +164,7 @@ class EstimatorHealth(NamedTuple):
     aiding: tuple[str, ...] = ()  # the sources being fused now (cs_ev_pos, cs_gnss_pos, ...)
     failing: tuple[str, ...] = ()  # "ev_pos: innovation rejected (test ratio 3.1e+04)", "gnss_pos: no data ..."
     rejected: tuple[str, ...] = ()  # sources whose last sample failed the gate (reject_hor_pos, ...)
+    resets: tuple[tuple[str, int], ...] = ()  # (source, sensor time of its last reset onto a measurement)
     pos_reset_counter: int = 0  # resets of the position onto a measurement (EKF2's reset_count_pos_ne)
     quat_reset_counter: int = 0
 

@@ -95,3 +95,42 @@ def test_no_position_source_left_descends_level_lands_and_disarms(flying_sim):
     texts = sim.texts(mark)
     assert "Landing detected" in texts and "Disarmed after landing" in texts
     assert not any("Attitude failure" in t for t in texts)
+
+
+def test_after_a_navigation_failure_landing_arming_waits_for_the_estimate_to_converge_then_flies_level(flying_sim):
+    # Given a vehicle that lost every position source in flight, descended, landed and disarmed
+    sim = flying_sim
+    sim.param_set("SYS_FAILURE_EN", 1, M.MAV_PARAM_TYPE_INT32)
+    inject(sim, VIO, M.FAILURE_TYPE_OFF)
+    inject(sim, GPS, M.FAILURE_TYPE_OFF)
+    assert sim.fly(25.0, until=lambda: not sim.armed)
+    # and, on the ground, motion capture and GPS back, then an accelerometer wrong for a while (the
+    # e2e flight's ground checks): the velocity ran away from the motion capture, which then kept
+    # failing its gate and being reset onto once a second, and the next flight reached 60 deg
+    inject(sim, VIO, M.FAILURE_TYPE_OK)
+    inject(sim, GPS, M.FAILURE_TYPE_OK)
+    sim.fly(1.0)
+    accel = M.FAILURE_UNIT_SENSOR_ACCEL
+    assert sim.command(INJECT, accel, M.FAILURE_TYPE_WRONG, 1).result == M.MAV_RESULT_ACCEPTED
+    sim.fly(1.2)
+    assert sim.command(INJECT, accel, M.FAILURE_TYPE_OK, 1).result == M.MAV_RESULT_ACCEPTED
+    mark = sim.mark()
+    sim.fly(0.2)
+    # When arming right away, it is refused, the reason naming the failing source (motion capture, or GPS that took over)
+    ack = sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED
+    texts = sim.texts(mark)
+    assert any(t.startswith("Arming denied: estimate not converged: ") for t in texts), texts
+    # Then the estimate converges onto motion capture (one reset that also takes out the stale
+    # velocity), the refusal clears within a few seconds and the next flight holds level
+    assert sim.fly(6.0, until=lambda: not sim.vehicle.commander.checks(sim.now_us).arming_failures)
+    h = sim.core.estimator_health()
+    assert "ev_pos" in h.aiding and not h.rejected
+    assert math.dist(sim.pos, sim.truth_pos) < 0.05
+    resets = h.pos_reset_counter
+    mark = sim.mark()
+    track = Track(sim)
+    sim.takeoff(settle_s=3.0)
+    assert track.tilt < 10.0 and track.dist < 0.3, (track.tilt, track.dist)
+    assert sim.core.estimator_health().pos_reset_counter == resets, sim.texts(mark)
+    assert sim.nav == "LOITER" and sim.armed

@@ -37,7 +37,11 @@ def test_an_accelerometer_contradicting_the_motion_capture_refuses_arming_until_
     assert any(t.startswith("Preflight Fail: High Accelerometer Bias: ") for t in sim.texts(mark))
     arm_refused(sim, "High Accelerometer Bias")
     sim.command(INJECT, M.FAILURE_UNIT_SENSOR_ACCEL, M.FAILURE_TYPE_OK, 0)
-    sim.fly(0.5)
+    # the estimate the wrong accelerometer drove away from the motion capture converges again (a reset
+    # onto it, then 1 s inside the gate) before arming is allowed
+    sim.fly(0.2)
+    arm_refused(sim, "estimate not converged: ")
+    assert sim.fly(3.0, until=lambda: not sim.vehicle.commander.checks(sim.now_us).arming_failures)
     assert sim.command(ARM, 1).result == M.MAV_RESULT_ACCEPTED
 
 
