@@ -10,7 +10,8 @@ checked in its own time window:
   motion-capture dropout (GPS takes over and hands back), baro/mag/GPS off on motion capture;
 - a servo jammed then one limp (warning, the hover holds), then a rotor lost (motors off);
 - no position source (Descend, land, disarm); on the ground, an injected motor or accelerometer
-  failure refuses arming; no position and no height (open-loop Descend); a lost IMU (terminate).
+  failure refuses arming, and once the estimate has converged again the vehicle re-arms and hovers
+  level; no position and no height (open-loop Descend); a lost IMU (terminate).
 """
 
 from __future__ import annotations
@@ -168,6 +169,9 @@ def test_a_limp_servo_warns_and_holds_then_a_lost_rotor_stops_the_motors(free_in
 # -- flight 3: no position source, then the ground checks; flight 4: no IMU ------------------------------------
 
 
+REFLIGHT_HOVER_S = 3.0
+
+
 def test_no_position_source_descends_lands_and_ground_failures_refuse_arming(free_instance, record_flight_time,
                                                                             tmp_path):
     wall0 = time.perf_counter()
@@ -196,11 +200,20 @@ def test_no_position_source_descends_lands_and_ground_failures_refuse_arming(fre
             g.fly_until(g.now_s + 0.2)
             ack[name + " texts"] = [x for _, x in g.texts[mark:]]
             g.inject(unit, INJECT_OK, 1)
-        assert st.alive()
+        # all back: arming waits until the estimate agrees with its sources again, then a short level hover
+        mark = len(g.texts)
+        g.until(lambda: g.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED, 30, "arming again")
+        ack["rearm texts"] = [x for _, x in g.texts[mark:]]
+        rearm_at = g.now_s
+        assert g.command(M.MAV_CMD_NAV_TAKEOFF) == M.MAV_RESULT_ACCEPTED
+        g.until(lambda: g.last["LOCAL_POSITION_NED"].z < -1.9 and g.mode == (4, 3), 60, "the hover after re-arming")
+        g.fly_until(g.now_s + REFLIGHT_HOVER_S)
+        reflight_end = g.now_s
+        assert g.armed and st.alive()
     finally:
         st.stop()
     record_flight_time("failsafe table: no position", time.perf_counter() - wall0, st.instance)
-    (path,) = st.ulogs()
+    path, path2 = st.ulogs()  # the landing without a position, the re-flight
     log, truth = FlightLog(path), st.truth()
     # Descend after EST_NOAID_TOUT, then landed and disarmed, level all the way, where it was
     off = clock_offset_s(st, log)
@@ -219,6 +232,18 @@ def test_no_position_source_descends_lands_and_ground_failures_refuse_arming(fre
     assert any("motor 1 failure (injected)" in x for x in ack["motor texts"]), ack
     assert ack["accel"] == M.MAV_RESULT_TEMPORARILY_REJECTED, ack
     assert any("High Accelerometer Bias" in x for x in ack["accel texts"]), ack
+    # re-armed once the estimate had converged (a refusal on the way names the accelerometer's last samples
+    # or the estimator), and the
+    # re-flight hovers level on its sources, without the estimator resetting
+    refusals = [x for x in ack["rearm texts"] if x.startswith("Arming denied")]
+    assert all("estimate not converged" in x or "High Accelerometer Bias" in x for x in refusals), refusals
+    log2 = FlightLog(path2)
+    t0, t1 = rearm_at + clock_offset_s(st, log2), reflight_end + clock_offset_s(st, log2)
+    _, tilt2 = truth_window(truth, t0, t1)
+    print(f"re-flight: worst tilt {tilt2:.1f} deg (estimate {log2.max_tilt_deg(t0, t1):.1f} deg); refusals {refusals}")
+    assert tilt2 < 10.0 and log2.max_tilt_deg(t0, t1) < 10.0, tilt2
+    assert not [x for t, x in log2.messages if t0 <= t and "reset" in x], log2.messages
+    assert log2.nav_between(t0, t1) <= {NAV["LOITER"], NAV["TAKEOFF"]}
     assert "Traceback" not in st.output("autopilot")
 
 
