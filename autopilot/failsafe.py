@@ -40,6 +40,7 @@ from mavlink_dialect import mavlink as R
 
 TILT_TRIGGER_US = 300_000  # PX4's FD_FAIL_R_TTRI / FD_FAIL_P_TTRI default
 ATT_INVALID_TRIGGER_US = 500_000  # an IMU gap this long is a lost IMU, not a late sample
+ACT_HEALTHY_US = 1_000_000  # no actuator failing this long: "Actuators healthy again" (a limp joint swings past its reference)
 
 # Actions (NAV_DLL_ACT numbering where PX4 has one; WARN and DESCEND are this table's)
 WARN, NONE, HOLD, RETURN, LAND, DESCEND, TERMINATE, DISARM = -1, 0, 1, 2, 3, 4, 5, 6
@@ -95,6 +96,8 @@ class Failsafes:
         self.rc_lost = False
         self.fence_breached = False
         self.actuator_failed = False
+        self.actuators_said: set[str] = set()  # the failing actuators named since arming ("arm joint 2 ...")
+        self.actuators_ok_since: int | None = None  # no actuator failing since (healthy again after ACT_HEALTHY_US)
         self.battery_said = ""  # the worst battery level said since arming
         self.tilt_since: int | None = None
         self.att_invalid_since: int | None = None
@@ -121,6 +124,7 @@ class Failsafes:
         self.manual_used_armed = manual_fresh
         self.pending = None
         self.actuator_failed = False
+        self.actuators_said.clear()
         self.battery_said = ""
 
     def mode_switched(self) -> None:
@@ -200,26 +204,36 @@ class Failsafes:
         return "position regained"
 
     def _actuator_failure(self, now_us: int) -> str | None:
+        """An actuator has just been seen failing: each one (a servo, a motor) is named once per
+        flight, by the part of its reason before the numbers ("arm joint 2 servo not following"),
+        so a second servo failing after the first is reported and acted on (COM_ACT_FAIL_ACT) too,
+        and one whose check flickers (a limp joint swinging past its reference) is not named again.
+        "Actuators healthy again" after ACT_HEALTHY_US without a failure."""
         c = self.c
-        flags = self.report.flags
-        why = flags.get("servo_failure")
-        motor = flags.get("fd_motor_failure")
-        if why is None and motor is None:
+        reasons = self.report.reasons
+        servos, motors = reasons.get("servo_failure", ()), reasons.get("fd_motor_failure", ())
+        if not servos and not motors:
             if self.actuator_failed:
-                self.actuator_failed = False
-                c.say(R.MAV_SEVERITY_INFO, "Actuators healthy again")
+                if self.actuators_ok_since is None:
+                    self.actuators_ok_since = now_us
+                if now_us - self.actuators_ok_since >= ACT_HEALTHY_US:
+                    self.actuator_failed = False
+                    c.say(R.MAV_SEVERITY_INFO, "Actuators healthy again")
             return None
-        if self.actuator_failed:
-            return None
+        self.actuators_ok_since = None
         self.actuator_failed = True
-        if why is not None:
-            c.say(R.MAV_SEVERITY_CRITICAL, f"Arm servo failure: {why}")
-            if c.core.bus.ee_target is not None:  # the arm cannot do the task any more
-                c.say(R.MAV_SEVERITY_WARNING, "End-effector task ended: holding position")
-                c.hold(now_us)
-            return "arm servo failure"
-        c.say(R.MAV_SEVERITY_CRITICAL, f"Motor failure: {motor}")
-        return "motor failure"
+        new = ""
+        for kind, whys in (("Arm servo failure", servos), ("Motor failure", motors)):
+            for why in whys:
+                key = why.split(":", 1)[0]
+                if key not in self.actuators_said:
+                    self.actuators_said.add(key)
+                    c.say(R.MAV_SEVERITY_CRITICAL, f"{kind}: {why}")
+                    new = new or kind.lower()
+        if new == "arm servo failure" and c.core.bus.ee_target is not None:  # the arm cannot do the task any more
+            c.say(R.MAV_SEVERITY_WARNING, "End-effector task ended: holding position")
+            c.hold(now_us)
+        return new or None
 
     def _battery(self, level: str) -> str | None:
         """The battery has just reached `level` (or worse: each level once per flight)."""

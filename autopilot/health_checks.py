@@ -70,7 +70,8 @@ class Context:
 class Report:
     arming_failures: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
-    flags: dict[str, str] = field(default_factory=dict)  # failsafe flag -> why
+    flags: dict[str, str] = field(default_factory=dict)  # failsafe flag -> why (its first reason)
+    reasons: dict[str, list[str]] = field(default_factory=dict)  # failsafe flag -> every reason (two servos)
 
     def fail(self, text: str) -> None:
         self.arming_failures.append(text)
@@ -80,6 +81,7 @@ class Report:
 
     def flag(self, name: str, why: str) -> None:
         self.flags.setdefault(name, why)
+        self.reasons.setdefault(name, []).append(why)
 
 
 class Check:

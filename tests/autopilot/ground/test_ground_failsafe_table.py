@@ -102,6 +102,20 @@ def test_a_jammed_servo_is_found_when_its_joint_is_commanded(make_sim):
     assert sim.armed and sim.nav == "LOITER" and track.dist < 0.2  # COM_ACT_FAIL_ACT 0: a warning
 
 
+def test_a_second_servo_failing_is_named_too_each_once(make_sim):
+    # Given the elbow servo limp (reported), then the shoulder servo jammed while it is commanded
+    sim, track, mark = hover_with(make_sim, [Fault("servo_failure", 2.0, joint=2, **AIRBORNE),
+                                             Fault("servo_failure", 4.0, joint=1, mode="locked", **AIRBORNE)])
+    sim.fly(4.0)
+    assert sim.command(M.MAV_CMD_DO_SET_ACTUATOR, 0.5, math.nan, 0, 0, 0, 0, 0).result == M.MAV_RESULT_ACCEPTED
+    sim.fly(4.0, hook=track)
+    # Then each servo is named once (the report kept only the first reason, and the failsafe said it once)
+    said = [t for t in sim.texts(mark) if t.startswith("Arm servo failure: ")]
+    assert [t.split(":")[1].strip() for t in said] == ["arm joint 2 servo not following",
+                                                       "arm joint 1 servo not following"], said
+    assert sim.armed and sim.nav == "LOITER" and track.dist < 0.3  # COM_ACT_FAIL_ACT 0: warnings
+
+
 def test_com_act_fail_act_chooses_the_reaction_to_a_servo_failure(make_sim):
     sim = make_sim("ground", faults=[Fault("servo_failure", 3.0, joint=2, **AIRBORNE)],
                    overrides={"COM_ACT_FAIL_ACT": 2})
