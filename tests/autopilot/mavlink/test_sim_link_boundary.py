@@ -295,8 +295,37 @@ def _no_odometry(m):
         m.estimator_type = M.MAV_ESTIMATOR_TYPE_NAIVE  # not motion capture: not used
 
 
+def _climbing_mocap():
+    """Motion capture says the vehicle climbs at 1 m/s; the accelerometer says it sits still."""
+    t0 = []
+
+    def mutate(m):
+        if m.get_type() == "ODOMETRY":
+            t0.append(m.time_usec) if not t0 else None
+            m.z -= (m.time_usec - t0[0]) * 1e-6
+    return mutate
+
+
+def _frozen_mocap_accelerating_imu():
+    """Motion capture repeats its first pose while the accelerometer says 1 m/s^2 forward."""
+    first = {}
+
+    def mutate(m):
+        if m.get_type() == "ODOMETRY":
+            first.setdefault("xyz", (m.x, m.y, m.z))
+            m.x, m.y, m.z = first["xyz"]
+        elif m.get_type() == "HIL_SENSOR":
+            m.xacc += 1.0
+    return mutate
+
+
 @pytest.mark.parametrize("mutate, why", [
     (setter("HIL_SENSOR", "xacc", NAN), "no valid data from Accel/Gyro 0 (HIL_SENSOR): bad data (accel not finite)"),
+    (setter("ODOMETRY", "x", NAN), "motion capture (ODOMETRY): bad data (position not finite)"),
+    (setter("ODOMETRY", "z", INF), "motion capture (ODOMETRY): bad data (position not finite)"),
+    (setter("ODOMETRY", "y", 3e38), "motion capture (ODOMETRY): bad data (position 3e+38 beyond"),
+    (_climbing_mocap(), "estimate not converged: ev_pos"),  # rejected, reset onto, rejected again...
+    (_frozen_mocap_accelerating_imu(), "High Accelerometer Bias: 0.9"),
     (setter("HIL_SENSOR", "ygyro", INF), "bad data (gyro not finite)"),
     (setter("HIL_SENSOR", "zacc", 3e38), "bad data (accel 3e+38 beyond"),
     (setter("ODOMETRY", "x", 1e5), "motion capture (ODOMETRY): bad data (position 100000 beyond"),
@@ -304,7 +333,8 @@ def _no_odometry(m):
     (_contradictory, "High Accelerometer Bias: 1."),
     (_no_odometry, "no motion capture (ODOMETRY) received: use --aid gps or send ODOMETRY"),
     (_no_odometry, "motion capture (ODOMETRY): no data for 2.0 s"),
-], ids=["nan", "inf", "3e38", "1e5 m jump", "frozen", "contradictory", "no odometry", "odometry stops"])
+], ids=["nan", "odometry nan", "odometry inf", "odometry 3e38", "climbing mocap", "frozen mocap", "inf", "3e38",
+        "1e5 m jump", "frozen", "contradictory", "no odometry", "odometry stops"])
 def test_a_hostile_stream_is_refused_arming_with_a_reason_that_names_it(mutate, why):
     sim = FakeSimulator()
     if "received" not in why:
