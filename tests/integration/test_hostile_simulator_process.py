@@ -1,0 +1,118 @@
+"""The real autopilot process (`python -m autopilot.main`) against a hostile simulator: a small fake
+simulator in this test listens on the simulator port (TCP 4560 + I, as PX4's), takes the
+autopilot's connection and sends it the plant's own HIL frames with every accelerometer x sample
+NaN; a pymavlink ground station on the API link (UDP 14540 + I) sends ARM. The process must stay
+up, answer COMMAND_ACK TEMPORARILY_REJECTED and say why ("Preflight Fail: ... accel not finite")."""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from mavlink_dialect import Codec, mavlink as M, register_with_mavutil  # noqa: E402
+from mavlink_dialect.statustext import StatustextJoiner  # noqa: E402
+
+from test_lockstep_across_processes import free_instance, stop  # noqa: E402
+
+pytestmark = pytest.mark.timeout(120)
+REPO = Path(__file__).resolve().parents[2]
+
+
+class HostileSimulator(threading.Thread):
+    """The plant's HIL_SENSOR / HIL_GPS / ODOMETRY frames, xacc NaN in every HIL_SENSOR, paced at
+    about real time; the autopilot's replies are read and dropped (no physics needed on the ground)."""
+
+    def __init__(self, port: int):
+        super().__init__(daemon=True)
+        from sitl.hil import PlantLink
+        from sitl.plant import Plant
+
+        self.plant = Plant("realistic", seed=0)
+        self.plant.reset("ground")
+        self.hil = PlantLink(self.plant.servo_torque_max_nm, self.plant.step_us)
+        self.server = socket.create_server(("127.0.0.1", port))
+        self.server.settimeout(30.0)
+        self.stopped = threading.Event()
+        self.sent = 0
+
+    def run(self) -> None:
+        conn, _ = self.server.accept()
+        conn.setblocking(False)
+        parser, codec = Codec(1, 200), Codec(1, 200)
+        try:
+            while not self.stopped.is_set():
+                s = self.plant.sample()
+                data = b""
+                for m in parser.parse(self.hil.sample_bytes(s), final=True):
+                    if m.get_type() == "HIL_SENSOR":
+                        m.xacc = math.nan
+                    data += codec.pack(m)
+                conn.sendall(data)
+                self.sent += 1
+                self.plant.advance()
+                try:
+                    conn.recv(65536)
+                except BlockingIOError:
+                    pass
+                time.sleep(0.002)
+        except OSError:
+            pass
+        finally:
+            conn.close()
+            self.server.close()
+
+
+def test_the_autopilot_process_refuses_to_arm_on_nan_accelerometer_data_and_stays_up(tmp_path):
+    instance = free_instance()
+    sim = HostileSimulator(4560 + instance)
+    sim.start()
+    register_with_mavutil()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + instance}", dialect="aerial_manipulation",
+                                     source_system=245, source_component=190)
+    out = open(tmp_path / "autopilot.out", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "autopilot.main", "--instance", str(instance), "--gains", "tuned",
+                             "--params-file", str(tmp_path / "params.txt")],
+                            cwd=REPO, stdout=out, stderr=subprocess.STDOUT)
+    joiner, texts, acks = StatustextJoiner(), [], []
+    try:
+        deadline = time.monotonic() + 60.0
+        next_arm = time.monotonic() + 3.0  # the checks get their first seconds of data
+        while time.monotonic() < deadline and not (acks and any(t.startswith("Arming denied") for t in texts)):
+            m = gcs.recv_match(blocking=True, timeout=0.2)
+            if time.monotonic() >= next_arm:
+                next_arm = time.monotonic() + 1.0
+                gcs.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                gcs.mav.command_long_send(instance + 1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+            if m is None or m.get_srcSystem() != instance + 1:
+                continue
+            if m.get_type() == "STATUSTEXT":
+                t = joiner.feed(m)
+                if t is not None:
+                    texts.append(t)
+            elif m.get_type() == "COMMAND_ACK" and m.command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+                acks.append(m.result)
+        alive = proc.poll() is None
+        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3.0)
+    finally:
+        sim.stopped.set()
+        stop(proc)
+        gcs.close()
+        out.close()
+    output = (tmp_path / "autopilot.out").read_text()
+    assert sim.sent > 500, output[-2000:]
+    assert acks and set(acks) == {M.MAV_RESULT_TEMPORARILY_REJECTED}, (acks, texts[-5:], output[-2000:])
+    assert any(t.startswith("Preflight Fail: ") and "accel not finite" in t for t in texts), texts
+    assert any(t.startswith("Arming denied: ") and "accel not finite" in t for t in texts), texts
+    assert alive and hb is not None and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert "Traceback" not in output
