@@ -25,7 +25,9 @@ from mavlink_dialect.statustext import StatustextJoiner  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED
-NAV = {"LOITER": 4, "LAND": 18, "DESCEND": 12, "TERMINATION": 13, "TAKEOFF": 17, "RTL": 5}  # PX4's nav_state
+NAV = {"POSCTL": 2, "LOITER": 4, "RTL": 5, "DESCEND": 12, "TERMINATION": 13, "OFFBOARD": 14, "TAKEOFF": 17,
+       "LAND": 18}  # PX4's nav_state
+STREAM_PERIOD_S = 0.05  # a stream (MANUAL_CONTROL, offboard setpoints) at 20 Hz of vehicle time
 
 
 class Gcs:
@@ -42,6 +44,9 @@ class Gcs:
         self.now_s = 0.0
         self._joiner = StatustextJoiner()
         self._hb_wall = time.monotonic()
+        self.heartbeats = True  # False: the ground station goes silent (a lost data link)
+        self.streams: dict[str, object] = {}  # name -> the message repeated every STREAM_PERIOD_S
+        self._stream_at_s = -1.0
 
     def recv(self, timeout_s: float):
         m = self.conn.recv_match(blocking=True, timeout=timeout_s)
@@ -57,9 +62,13 @@ class Gcs:
                 self.texts.append((self.now_s, text))
         elif t == "COMMAND_ACK":
             self.acks.append((m.command, m.result))
-        if time.monotonic() - self._hb_wall > 0.5:  # a ground station's 1 Hz heartbeat (data link kept)
+        if self.heartbeats and time.monotonic() - self._hb_wall > 0.5:  # a ground station's heartbeat (link kept)
             self._hb_wall = time.monotonic()
             self.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        if self.streams and self.now_s - self._stream_at_s >= STREAM_PERIOD_S:  # on the vehicle's clock
+            self._stream_at_s = self.now_s
+            for msg in self.streams.values():
+                self.conn.mav.send(msg)
         return m
 
     @property
@@ -96,6 +105,23 @@ class Gcs:
                 if m is not None and m.get_type() == "COMMAND_ACK" and m.command == cmd:
                     return m.result
         return None
+
+    def set_mode(self, main: int, sub: int = 0) -> int | None:
+        """MAV_CMD_DO_SET_MODE with PX4's custom mode (POSCTL (3, 0), OFFBOARD (6, 0), AUTO.LOITER (4, 3))."""
+        return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (ARMED if self.armed else 0),
+                            main, sub)
+
+    def param_set(self, name: str, value: float) -> None:
+        """PARAM_SET of a REAL32 parameter, until the vehicle's PARAM_VALUE echoes the value."""
+        for _ in range(5):
+            self.conn.mav.param_set_send(self.sysid, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32)
+            deadline = time.monotonic() + 1.0
+            while time.monotonic() < deadline:
+                m = self.recv(0.1)
+                if m is not None and m.get_type() == "PARAM_VALUE" and m.param_id == name:
+                    assert math.isclose(m.param_value, value, rel_tol=1e-6), (name, m.param_value)
+                    return
+        raise AssertionError(f"PARAM_SET {name} not echoed")
 
     def inject(self, unit: int, kind: int, instance: int = 0) -> None:
         assert self.command(M.MAV_CMD_INJECT_FAILURE, unit, kind, instance) == M.MAV_RESULT_ACCEPTED

@@ -272,3 +272,76 @@ def test_a_lost_imu_in_flight_terminates(free_instance, record_flight_time, tmp_
     after = log.motor_t_s > said[0] + 0.05
     assert after.any() and np.all(np.isnan(log.motors[after]) | (log.motors[after] == 0.0))
     assert "Traceback" not in st.output("autopilot")
+
+
+# -- flight 5: motion capture wrong, then garbage, then no position and no height -----------------------------
+
+VIO = M.FAILURE_UNIT_SENSOR_VIO
+WRONG_AT_S, VIO_OK_AT_S, GARBAGE_AT_S, ALL_OFF_AT_S = 1.0, 4.0, 7.0, 12.0  # after the hover (vehicle time)
+
+
+def test_motion_capture_wrong_then_garbage_then_no_position_and_no_height(free_instance, record_flight_time,
+                                                                         tmp_path):
+    wall0 = time.perf_counter()
+    st = flight(free_instance, tmp_path, params={"SYS_FAILURE_EN": 1})
+    g = st.gcs
+    try:
+        hover_s = g.arm_and_take_off()
+        for at_s, unit, kind in ((WRONG_AT_S, VIO, M.FAILURE_TYPE_WRONG), (VIO_OK_AT_S, VIO, INJECT_OK),
+                                 (GARBAGE_AT_S, VIO, M.FAILURE_TYPE_GARBAGE)):
+            g.fly_until(hover_s + at_s)
+            g.inject(unit, kind)
+        g.fly_until(hover_s + ALL_OFF_AT_S)
+        for unit in (VIO, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_UNIT_SENSOR_BARO):
+            g.inject(unit, INJECT_OFF)
+        g.until(lambda: not g.armed, 60, "the open-loop landing and disarm")
+        g.fly_until(g.now_s + 0.5)
+        assert st.alive()
+    finally:
+        st.stop()
+    record_flight_time("failsafe table: mocap, no height", time.perf_counter() - wall0, st.instance)
+    (path,) = st.ulogs()
+    log, truth = FlightLog(path), st.truth()
+    off = clock_offset_s(st, log)
+    h = hover_s + off  # the hover, in ULog time
+    # motion capture jumps 0.5 m north: rejected by the gate, reset onto after 1 s; the estimate moves, the vehicle not
+    t0, t1 = h + WRONG_AT_S, h + VIO_OK_AT_S
+    reset = log.said("EKF ev_pos: position reset", t0, t1)
+    assert reset and reset[0] - t0 > 0.8, (reset, log.messages)
+    before = log.pos_ned_m[np.searchsorted(log.pos_t_s, t0 - 0.1)]
+    after = log.pos_ned_m[np.searchsorted(log.pos_t_s, t1 - 0.1)]
+    dist, tilt = truth_window(truth, t0, t1)
+    print(f"mocap wrong: reset {reset[0] - t0:.2f} s after the jump, estimate moved {after[0] - before[0]:.3f} m "
+          f"north, the vehicle {dist:.3f} m, tilt {tilt:.1f} deg")
+    assert after[0] - before[0] > 0.45 and dist < 0.1 and tilt < 3.0
+    assert log.nav_between(t0, h + GARBAGE_AT_S) == {NAV["LOITER"]}
+    # motion capture garbage: never fused, fusion stops after 1 s, GPS takes over, the hover holds
+    t0, t1 = h + GARBAGE_AT_S, h + ALL_OFF_AT_S
+    said = [x for t, x in log.messages if t0 <= t < t1]
+    assert "EKF ev_pos fusion stopped: fusion failing: innovation rejected for 1.0 s" in said, said
+    assert "EKF gnss_pos fusion started" in said and not [x for x in said if "reset" in x], said
+    assert not [x for x in said if x.startswith(FAILSAFE_TEXTS)], said
+    dist, tilt = truth_window(truth, t0, t1)
+    print(f"mocap garbage: worst distance {dist:.3f} m, tilt {tilt:.1f} deg")
+    assert log.nav_between(t0, t1) == {NAV["LOITER"]} and dist < 0.3 and tilt < 5.0
+    # no position and no height: Descend open loop (level, thrust below the hover's), landed from the IMU,
+    # the arm held where it was
+    t0 = h + ALL_OFF_AT_S
+    d_at = log.status_t_s[np.argmax(log.nav_state == NAV["DESCEND"])]
+    assert NAV["DESCEND"] in set(log.nav_state.tolist()) and d_at > t0, log.messages[-8:]
+    assert log.said("Navigation failure: ", t0, d_at + 0.1), log.messages
+    assert log.said("Landing detected", d_at) and log.said("Disarmed after landing", d_at)
+    assert log.arming_state[-1] == 1
+    hover_thrust = np.nanmean(log.motors[(log.motor_t_s > t0 - 3.0) & (log.motor_t_s < t0)])
+    landed_at = log.said("Landing detected", d_at)[0]
+    descend_thrust = np.nanmean(log.motors[(log.motor_t_s > d_at + 0.5) & (log.motor_t_s < landed_at - 0.5)])
+    _, tilt = truth_window(truth, d_at, log.t1_s)
+    sel = (truth["t_s"] >= d_at) & (truth["t_s"] < log.t1_s)
+    joint_moved = float(np.abs(truth["q_rad"][sel] - truth["q_rad"][sel][0]).max())
+    i = np.argmin(np.abs(truth["t_s"] - log.t1_s))
+    print(f"open-loop descend: mean motor command {descend_thrust:.3f} (hover {hover_thrust:.3f}), worst tilt "
+          f"{tilt:.1f} deg, joints moved {joint_moved:.3f} rad, landed {landed_at - d_at:.1f} s after")
+    assert descend_thrust < hover_thrust and tilt < 5.0 and log.max_tilt_deg(d_at, log.t1_s) < 5.0
+    assert joint_moved < 0.1
+    assert truth["pos_ned_m"][i, 2] > truth["pos_ned_m"][0, 2] - 0.1  # on the ground
+    assert "Traceback" not in st.output("autopilot")
