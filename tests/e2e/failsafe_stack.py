@@ -46,7 +46,7 @@ class Gcs:
         self._hb_wall = time.monotonic()
         self.heartbeats = True  # False: the ground station goes silent (a lost data link)
         self.streams: dict[str, object] = {}  # name -> the message repeated every STREAM_PERIOD_S
-        self._stream_at_s = -1.0
+        self._stream_at_s = self._hb_at_s = -1.0
 
     def recv(self, timeout_s: float):
         m = self.conn.recv_match(blocking=True, timeout=timeout_s)
@@ -62,8 +62,9 @@ class Gcs:
                 self.texts.append((self.now_s, text))
         elif t == "COMMAND_ACK":
             self.acks.append((m.command, m.result))
-        if self.heartbeats and time.monotonic() - self._hb_wall > 0.5:  # a ground station's heartbeat (link kept)
-            self._hb_wall = time.monotonic()
+        # a ground station's heartbeat, every 0.5 s of wall time or 1 s of vehicle time (lockstep runs faster)
+        if self.heartbeats and (time.monotonic() - self._hb_wall > 0.5 or self.now_s - self._hb_at_s >= 1.0):
+            self._hb_wall, self._hb_at_s = time.monotonic(), self.now_s
             self.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         if self.streams and self.now_s - self._stream_at_s >= STREAM_PERIOD_S:  # on the vehicle's clock
             self._stream_at_s = self.now_s
@@ -241,6 +242,7 @@ class FlightLog:
         p = u.get_dataset("vehicle_local_position").data
         self.pos_t_s = p["timestamp"] * 1e-6
         self.pos_ned_m = np.column_stack([p["x"], p["y"], p["z"]])
+        self.z_valid = p["z_valid"].astype(bool)
         self.messages = [(lm.timestamp * 1e-6, lm.message) for lm in u.logged_messages]
 
     @property

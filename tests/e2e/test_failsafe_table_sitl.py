@@ -343,5 +343,157 @@ def test_motion_capture_wrong_then_garbage_then_no_position_and_no_height(free_i
           f"{tilt:.1f} deg, joints moved {joint_moved:.3f} rad, landed {landed_at - d_at:.1f} s after")
     assert descend_thrust < hover_thrust and tilt < 5.0 and log.max_tilt_deg(d_at, log.t1_s) < 5.0
     assert joint_moved < 0.1
+    in_descend = (log.pos_t_s > d_at) & (log.pos_t_s < landed_at)
+    assert in_descend.any() and not log.z_valid[in_descend].any()  # no height: open loop all the way down
     assert truth["pos_ned_m"][i, 2] > truth["pos_ned_m"][0, 2] - 0.1  # on the ground
+    assert "Traceback" not in st.output("autopilot")
+
+
+# -- flight 6: a jammed servo, then the links (RC with a geofence, offboard, data link), then the battery ---------
+
+JAM_AT_S = 1.0  # after airborne: joint 1's servo locks where it is
+LINK_PARAMS = {"NAV_RCL_ACT": 1, "NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 5.0, "COM_FAIL_ACT_T": 1.0, "COM_LOW_BAT_ACT": 3,
+               "SIM_BAT_MIN_PCT": 0.0, "GF_MAX_HOR_DIST": 1.5, "GF_ACTION": 2, "GF_PREDICT": 1}
+POSCTL, OFFBOARD, LOITER = (3, 0), (6, 0), (4, 3)  # PX4's custom main / sub modes
+POSITION_MASK = 0b0000_1111_1111_1000  # SET_POSITION_TARGET_LOCAL_NED: position only
+DL_LOSS_S, OF_LOSS_S = 5.0, 2.0  # COM_DL_LOSS_T (its minimum), COM_OF_LOSS_T
+
+
+def manual(g, pitch: int):
+    """MANUAL_CONTROL with the throttle centred (POSCTL holds the height) and pitch forward (north at yaw 0)."""
+    return M.MAVLink_manual_control_message(g.sysid, pitch, 0, 500, 0, 0)
+
+
+def test_a_jammed_servo_then_rc_geofence_offboard_data_link_and_battery(free_instance, record_flight_time,
+                                                                         tmp_path):
+    wall0 = time.perf_counter()
+    st = flight(free_instance, tmp_path, params=LINK_PARAMS,
+                faults=[{"kind": "servo_failure", "time_s": JAM_AT_S, "joint": 1, "mode": "locked", "when": AIRBORNE}])
+    g = st.gcs
+    at = {}  # vehicle (ground-station) time of each step
+    try:
+        hover_s = g.arm_and_take_off()
+        # the loss timeouts in simulated seconds (the process scaled them by its --speed-factor at start)
+        g.param_set("COM_DL_LOSS_T", DL_LOSS_S)
+        g.param_set("COM_OF_LOSS_T", OF_LOSS_S)
+        g.fly_until(hover_s + 1.0)
+        at["actuator"] = g.now_s  # joint 1 commanded: its jammed servo does not follow
+        assert g.command(M.MAV_CMD_DO_SET_ACTUATOR, 0.5, float("nan"), 0, 0, 0, 0, 0) == M.MAV_RESULT_ACCEPTED
+        g.fly_until(at["actuator"] + 3.0)
+        # RC: the sticks in POSCTL push north into the fence (hold), then POSCTL again and the sticks stop
+        g.streams["manual"] = manual(g, 0)
+        g.fly_until(g.now_s + 0.3)
+        assert g.set_mode(*POSCTL) == M.MAV_RESULT_ACCEPTED
+        g.until(lambda: g.mode == POSCTL, 10, "POSCTL")
+        at["posctl"] = g.now_s
+        g.streams["manual"] = manual(g, 300)
+        g.until(lambda: g.mode == LOITER, 30, "the geofence hold")
+        at["fence"] = g.now_s
+        g.streams["manual"] = manual(g, 0)
+        g.fly_until(g.now_s + 2.0)
+        assert g.set_mode(*POSCTL) == M.MAV_RESULT_ACCEPTED
+        g.until(lambda: g.mode == POSCTL, 10, "POSCTL again")
+        g.fly_until(g.now_s + 1.0)
+        at["rc_stop"] = g.now_s
+        del g.streams["manual"]
+        g.until(lambda: g.mode == LOITER, 10, "the RC-loss hold")
+        g.fly_until(g.now_s + 1.0)
+        # offboard: a position setpoint stream back above home (inside the fence), then it stops
+        p = g.last["LOCAL_POSITION_NED"]
+        g.streams["offboard"] = M.MAVLink_set_position_target_local_ned_message(
+            0, g.sysid, 1, M.MAV_FRAME_LOCAL_NED, POSITION_MASK, 0.0, 0.0, p.z, 0, 0, 0, 0, 0, 0, 0, 0)
+        g.fly_until(g.now_s + 0.3)
+        assert g.set_mode(*OFFBOARD) == M.MAV_RESULT_ACCEPTED
+        g.until(lambda: g.mode == OFFBOARD, 10, "OFFBOARD")
+        g.fly_until(g.now_s + 1.5)
+        at["offboard_stop"] = g.now_s
+        del g.streams["offboard"]
+        g.until(lambda: g.mode == LOITER, 10, "the offboard-loss hold")
+        # data link: the ground station goes silent (NAV_DLL_ACT 2: hold COM_FAIL_ACT_T, then return), comes back
+        at["dl_stop"] = g.now_s
+        g.heartbeats = False
+        g.until(lambda: g.mode == (4, 5), 30, "the data-link-loss return")
+        g.heartbeats = True
+        g.until(lambda: any(x == "Data link regained" for _, x in g.texts), 10, "the data link regained")
+        assert g.set_mode(*LOITER) == M.MAV_RESULT_ACCEPTED
+        g.until(lambda: g.mode == LOITER, 10, "LOITER")
+        g.fly_until(g.now_s + 1.0)
+        # the battery: the simulated pack drained to 10 % at once (SIM_BAT_DRAIN), then on through critical and
+        # emergency (COM_LOW_BAT_ACT 3: return at critical, land at emergency), landed; no arming after
+        at["battery"] = g.now_s
+        g.param_set("SIM_BAT_DRAIN", g.now_s / 0.9)
+        g.until(lambda: not g.armed, 40, "the battery landing")
+        g.fly_until(g.now_s + 0.5)
+        mark = len(g.texts)
+        arm_ack = g.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        g.fly_until(g.now_s + 0.3)
+        arm_texts = [x for _, x in g.texts[mark:]]
+        at["end"] = g.now_s
+        assert st.alive()
+    finally:
+        st.stop()
+    record_flight_time("failsafe table: servo, links, battery", time.perf_counter() - wall0, st.instance)
+    (path,) = st.ulogs()
+    log, truth = FlightLog(path), st.truth()
+    off = clock_offset_s(st, log)
+    u = {k: v + off for k, v in at.items()}  # in ULog time
+    said = [(t, x) for t, x in log.messages]
+
+    def first(prefix: str, t0_s: float, t1_s: float = np.inf) -> float:
+        ts = log.said(prefix, t0_s, t1_s)
+        assert ts, (prefix, t0_s, t1_s, said)
+        return ts[0]
+
+    def nav_at(t_s: float) -> int:
+        return int(log.nav_state[max(np.searchsorted(log.status_t_s, t_s, side="right") - 1, 0)])  # the last <= t
+
+    # the jammed servo: not seen until its joint is commanded, then as a limp one (COM_ACT_FAIL_ACT 0: a warning)
+    assert not log.said("Arm servo failure", -np.inf, u["actuator"])
+    jam = first("Arm servo failure: arm joint 1 servo not following", u["actuator"], u["actuator"] + 3.0)
+    sel = (truth["t_s"] >= u["actuator"]) & (truth["t_s"] < u["actuator"] + 3.0)
+    joint1_moved = float(np.ptp(truth["q_rad"][sel, 0]))
+    dist, tilt = truth_window(truth, u["actuator"], u["actuator"] + 3.0)
+    print(f"jammed servo: said {jam - u['actuator']:.2f} s after the command, joint 1 moved {joint1_moved:.3f} rad, "
+          f"the body {dist:.3f} m, tilt {tilt:.1f} deg")
+    assert joint1_moved < 0.02 and dist < 0.2 and log.nav_between(u["actuator"], u["actuator"] + 3.0) == {NAV["LOITER"]}
+    # geofence (GF_ACTION 2): POSCTL pushed out, hold
+    fence = first("Geofence violation: more than GF_MAX_HOR_DIST", u["posctl"])
+    assert log.said("Failsafe (geofence): holding position", fence, fence + 0.1)
+    assert nav_at(fence - 0.2) == NAV["POSCTL"] and nav_at(fence + 0.1) == NAV["LOITER"]
+    sel = (log.pos_t_s > fence) & (log.pos_t_s < u["rc_stop"])
+    stopped = np.hypot(*log.pos_ned_m[sel][-1, :2])
+    print(f"geofence: hold at {np.hypot(*log.pos_ned_m[np.searchsorted(log.pos_t_s, fence), :2]):.2f} m from home, "
+          f"stopped at {stopped:.2f} m (GF_MAX_HOR_DIST {LINK_PARAMS['GF_MAX_HOR_DIST']} m, GF_PREDICT 1)")
+    # RC loss in POSCTL (NAV_RCL_ACT 1): hold, COM_RC_LOSS_T after the last MANUAL_CONTROL
+    rc = first("Manual control lost", u["rc_stop"], u["offboard_stop"])
+    assert log.said("Failsafe (manual control loss): holding position", rc, rc + 0.1)
+    assert nav_at(rc - 0.1) == NAV["POSCTL"] and nav_at(rc + 0.1) == NAV["LOITER"] and rc - u["rc_stop"] < 2.0
+    # offboard loss (COM_OBL_RC_ACT 0): hold, COM_OF_LOSS_T after the last setpoint
+    ob = first("Offboard signal lost", u["offboard_stop"], u["dl_stop"] + 0.1)
+    assert log.said("Failsafe (offboard loss): holding position", ob, ob + 0.1)
+    assert nav_at(ob - 0.1) == NAV["OFFBOARD"] and nav_at(ob + 0.1) == NAV["LOITER"]
+    # data-link loss (NAV_DLL_ACT 2): COM_DL_LOSS_T after the last heartbeat, hold COM_FAIL_ACT_T, return; regained
+    dl = first("Data link lost", u["dl_stop"], u["battery"])
+    assert log.said("Failsafe activated: entering Hold for 1 seconds", dl, dl + 0.1)
+    ret = first("Failsafe (data link loss): returning", dl)
+    assert first("Data link regained", ret) < u["battery"] and nav_at(ret + 0.1) == NAV["RTL"]
+    print(f"losses: RC {rc - u['rc_stop']:.2f} s, offboard {ob - u['offboard_stop']:.2f} s, data link "
+          f"{dl - u['dl_stop']:.2f} s after the stream stopped (COM_RC_LOSS_T 0.5, COM_OF_LOSS_T {OF_LOSS_S}, "
+          f"COM_DL_LOSS_T {DL_LOSS_S}); the return {ret - dl:.2f} s after the loss")
+    assert OF_LOSS_S - 0.5 < ob - u["offboard_stop"] < OF_LOSS_S + 1.0
+    assert DL_LOSS_S - 1.5 < dl - u["dl_stop"] < DL_LOSS_S + 1.5 and 0.9 < ret - dl < 1.2
+    # the battery (COM_LOW_BAT_ACT 3): low (a warning), critical (hold, return), emergency (land); landed, no arming
+    low = first("Battery low: ", u["battery"])
+    crit = first("Battery critical: ", low)
+    emer = first("Battery emergency: ", crit)
+    assert log.said("Failsafe activated: entering Hold", crit, crit + 0.1)
+    assert log.said("Failsafe (battery emergency): landing", emer) and NAV["LAND"] in log.nav_between(emer, u["end"])
+    assert log.said("Landing detected", emer) and log.arming_state[-1] == 1
+    assert arm_ack in (M.MAV_RESULT_TEMPORARILY_REJECTED, M.MAV_RESULT_DENIED), arm_ack
+    assert any("battery emergency" in x for x in arm_texts), arm_texts
+    i = np.argmin(np.abs(truth["t_s"] - log.t1_s))
+    print(f"battery: low, critical {crit - low:.1f} s, emergency {emer - low:.1f} s later; landed; arming: {arm_texts}")
+    assert truth["pos_ned_m"][i, 2] > truth["pos_ned_m"][0, 2] - 0.1  # on the ground
+    _, tilt = truth_window(truth, u["actuator"], log.t1_s)
+    assert tilt < 30.0, tilt
     assert "Traceback" not in st.output("autopilot")
