@@ -3,15 +3,20 @@
 lockstep over TCP, MAV_CMD_INJECT_FAILURE and the other commands from pymavlink on the API link,
 and each reaction judged as a user would in Flight Review: from the autopilot's ULog (nav_state and
 arming in vehicle_status, tilt of vehicle_attitude, actuator_motors, the logged messages) and the
-plant's flight record (where the vehicle really went). Three flights cover the rows, each fault
+plant's flight record (where the vehicle really went). Six flights cover the rows, each fault
 checked in its own time window:
 
 - rides through: rotor degradation, motion-capture delay, GPS glitch, wind gust, payload drop,
   motion-capture dropout (GPS takes over and hands back), baro/mag/GPS off on motion capture;
-- a servo jammed then one limp (warning, the hover holds), then a rotor lost (motors off);
+- a servo limp (warning, the hover holds), then a rotor lost (motors off);
 - no position source (Descend, land, disarm); on the ground, an injected motor or accelerometer
   failure refuses arming, and once the estimate has converged again the vehicle re-arms and hovers
-  level; no position and no height (open-loop Descend); a lost IMU (terminate).
+  level; a lost IMU (terminate);
+- motion capture wrong (a jump: rejected, reset onto after 1 s, the vehicle stays), then garbage
+  (never fused, GPS takes over), then no position and no height (open-loop Descend, the arm held);
+- a servo jammed (seen once its joint is commanded), the geofence from POSCTL (hold), RC loss in
+  POSCTL, offboard loss (hold), data-link loss (hold, return, regained), the battery drained
+  through low, critical and emergency (land, no arming after).
 """
 
 from __future__ import annotations
