@@ -94,6 +94,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
     if any(cfg.wind_force_ned_n):
         plant.set_wind_force(cfg.wind_force_ned_n)
     faults = FaultTimeline(cfg.faults)
+    has_faults = bool(faults)
     core = FlightCore(params, cfg.state)
     core.arm()
     tau_max, servo_max = params["AM_TAU_MAX_NM"], plant.servo_torque_max_nm
@@ -118,17 +119,18 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
         while next_event < len(events) and events[next_event].time_s * 1e6 <= t_us:
             core.set_ee_target(events[next_event].target)
             next_event += 1
-        if faults:
+        if has_faults:
             faults.before_sample(plant, t_us)
         if truth_only:
-            tr = plant.sample_truth()
-            v = _F32_TRUTH.unpack(_F32_TRUTH.pack(*tr.q_rad, *tr.qdot_rad_s, *tr.pos_ned_m, *tr.vel_ned_m_s,
-                                                  *tr.accel_ned_m_s2, *tr.q_wxyz, *tr.omega_frd_rad_s))
+            x = plant.sample_state()  # sitl.plant.STATE_FIELDS
+            v = _F32_TRUTH.unpack(_F32_TRUTH.pack(*x))
             core.on_joints(t_us, v[0:2], v[2:4])
             core.on_truth(t_us, v[4:7], v[7:10], v[10:13], v[13:17], v[17:20])
+            if k % log_every == 0:
+                tr = plant.truth(x)  # the rest of the state just sampled, for the record
         else:
             s = plant.sample()
-            if faults:
+            if has_faults:
                 s = faults.sample(s)
             tr = s.truth
             imu = _F32_6.unpack(_F32_6.pack(*s.imu.accel_frd_m_s2, *s.imu.gyro_frd_rad_s))
@@ -166,7 +168,10 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
             break
         rc, jt = out.rotor_cmd, out.joint_tau_nm
         u = _F32_6.unpack(_F32_6.pack(rc[0], rc[1], rc[2], rc[3], jt[0] / tau_max, jt[1] / tau_max))
-        plant.apply(*faults.actuators(t_us, u[0:4], (u[4] * servo_max, u[5] * servo_max)))
+        if has_faults:
+            plant.apply(*faults.actuators(t_us, u[0:4], (u[4] * servo_max, u[5] * servo_max)))
+        else:
+            plant.apply(u, (u[4] * servo_max, u[5] * servo_max))  # (apply reads the first four rotors)
         plant.advance()
     wall = time.perf_counter() - t_wall
     if flight_log is not None:

@@ -14,6 +14,7 @@ a joint torque in N m, clamped to the servo's limit.
 
 from __future__ import annotations
 
+import struct
 from typing import NamedTuple
 
 import mujoco
@@ -40,6 +41,10 @@ from sitl.sensors import (
 )
 
 KEYFRAMES = ("hover", "ground")
+# `Plant.sample_state()`'s flat tuple, NED/FRD: joints, then what HIL_STATE_QUATERNION carries
+STATE_FIELDS = ("q1_rad", "q2_rad", "qdot1_rad_s", "qdot2_rad_s", "pos_n_m", "pos_e_m", "pos_d_m",
+                "vel_n_m_s", "vel_e_m_s", "vel_d_m_s", "acc_n_m_s2", "acc_e_m_s2", "acc_d_m_s2",
+                "q_w", "q_x", "q_y", "q_z", "omega_f_rad_s", "omega_r_rad_s", "omega_d_rad_s")
 
 
 class Truth(NamedTuple):
@@ -89,6 +94,7 @@ class Plant:
         self.model = build_model(self.preset)
         self.model.opt.timestep = 1.0 / physics_hz
         self.data = mujoco.MjData(self.model)
+        self._ctrl = memoryview(self.data.ctrl)
         self.substeps = physics_hz // rates.imu_hz
         self.step_us = 1_000_000 // rates.imu_hz
         self.seed = seed
@@ -109,6 +115,7 @@ class Plant:
         self._a_eequat = adr["ee_quat"]
         self._a_q = (adr["q1"], adr["q2"])
         self._a_qd = (adr["qd1"], adr["qd2"])
+        self._state_struct = self._state_reader()
         self._joint_qpos = [int(m.jnt_qposadr[m.joint(j).id]) for j in ARM_JOINTS]
         self._joint_ids = [m.joint(j).id for j in ARM_JOINTS]
         self._locks: dict[int, object] = {}  # jammed joints (faults): index -> its own range, to restore
@@ -173,11 +180,13 @@ class Plant:
         lim = self.servo_torque_max_nm
         u0, u1, u2, u3 = rotor_cmd[0], rotor_cmd[1], rotor_cmd[2], rotor_cmd[3]
         t0, t1 = servo_torque_nm[0], servo_torque_nm[1]
-        self.data.ctrl[:6] = (
-            0.0 if not (u0 > 0.0) else (1.0 if u0 > 1.0 else u0), 0.0 if not (u1 > 0.0) else (1.0 if u1 > 1.0 else u1),
-            0.0 if not (u2 > 0.0) else (1.0 if u2 > 1.0 else u2), 0.0 if not (u3 > 0.0) else (1.0 if u3 > 1.0 else u3),
-            0.0 if t0 != t0 else (lim if t0 > lim else (-lim if t0 < -lim else t0)),
-            0.0 if t1 != t1 else (lim if t1 > lim else (-lim if t1 < -lim else t1)))
+        c = self._ctrl  # element stores into a memoryview of data.ctrl: cheaper than a numpy slice store
+        c[0] = 0.0 if not (u0 > 0.0) else (1.0 if u0 > 1.0 else u0)
+        c[1] = 0.0 if not (u1 > 0.0) else (1.0 if u1 > 1.0 else u1)
+        c[2] = 0.0 if not (u2 > 0.0) else (1.0 if u2 > 1.0 else u2)
+        c[3] = 0.0 if not (u3 > 0.0) else (1.0 if u3 > 1.0 else u3)
+        c[4] = 0.0 if t0 != t0 else (lim if t0 > lim else (-lim if t0 < -lim else t0))
+        c[5] = 0.0 if t1 != t1 else (lim if t1 > lim else (-lim if t1 < -lim else t1))
 
     def advance(self) -> None:
         """Integrate one sensor step. Right after a sample (mj_forward at this state) the first
@@ -206,40 +215,68 @@ class Plant:
             self._locks.setdefault(joint, m.jnt_range[jid].copy())
             m.jnt_range[jid] = (q_rad - 1e-4, q_rad + 1e-4)
 
-    def truth(self) -> Truth:
-        """Ground truth of the state the last `sample()` (or reset) computed."""
-        sd = self.data.sensordata.tolist()
-        return self._truth(sd)
+    def truth(self, state: tuple[float, ...] | None = None) -> Truth:
+        """Ground truth of the state the last `sample()` (or reset) computed; `state` is that
+        sample's `sample_state()` if the caller has it (it is not computed again)."""
+        return self._truth(state)
 
-    def _truth(self, sd: list[float]) -> Truth:
-        a, g = self._a_accel, self._a_gyro
-        qa = self._a_quat
-        qw, qx, qy, qz = sd[qa], sd[qa + 1], sd[qa + 2], sd[qa + 3]
-        fx, fy, fz = sd[a], sd[a + 1], sd[a + 2]
+    def _state_reader(self) -> struct.Struct:
+        """One `unpack_from` of the sensor buffer that picks accel, gyro, body pose and velocity and
+        the joints out of it in one call (pad bytes skip the rest): `_state` runs every sensor step."""
+        fields = [(self._a_accel, 3), (self._a_gyro, 3), (self._a_pos, 3), (self._a_quat, 4), (self._a_vel, 3),
+                  (self._a_q[0], 1), (self._a_q[1], 1), (self._a_qd[0], 1), (self._a_qd[1], 1)]
+        fmt, at = "=", 0
+        for adr, n in fields:
+            if adr < at:
+                raise ValueError("model sensors must come in the order accel, gyro, body_pos, body_quat, "
+                                 "body_linvel, q1, q2, qd1, qd2")
+            fmt += f"{(adr - at) * 8}x{n}d"
+            at = adr + n
+        return struct.Struct(fmt)
+
+    def _state(self) -> tuple[float, ...]:
+        """The body and joint state of `STATE_FIELDS` from the sensor data, NED/FRD, flat."""
+        (fx, fy, fz, gx, gy, gz, px, py, pz, qw, qx, qy, qz, vx, vy, vz, j1, j2, jd1, jd2) = \
+            self._state_struct.unpack_from(self.data.sensordata)
         # specific force (body FLU) -> world acceleration: a = R f + g
         ax = (1 - 2 * (qy * qy + qz * qz)) * fx + 2 * (qx * qy - qw * qz) * fy + 2 * (qx * qz + qw * qy) * fz
         ay = 2 * (qx * qy + qw * qz) * fx + (1 - 2 * (qx * qx + qz * qz)) * fy + 2 * (qy * qz - qw * qx) * fz
         az = 2 * (qx * qz - qw * qy) * fx + 2 * (qy * qz + qw * qx) * fy + (1 - 2 * (qx * qx + qy * qy)) * fz - self._g
-        p, v, ep, eq = self._a_pos, self._a_vel, self._a_eepos, self._a_eequat
-        (j1, j2), (jd1, jd2) = self._a_q, self._a_qd
-        return Truth(vec_world_to_ned(sd[p : p + 3]), vec_world_to_ned(sd[v : v + 3]),
-                     quat_world_flu_to_ned_frd((qw, qx, qy, qz)), vec_world_to_ned(sd[g : g + 3]),
-                     vec_world_to_ned((ax, ay, az)), vec_world_to_ned(sd[ep : ep + 3]),
-                     quat_world_flu_to_ned_frd(sd[eq : eq + 4]), (sd[j1], sd[j2]), (sd[jd1], sd[jd2]))
+        # MuJoCo world/FLU -> NED/FRD (sitl.frames: C = diag(1, -1, -1), q -> (w, x, -y, -z)), inlined
+        return (j1, j2, jd1, jd2, px, -py, -pz, vx, -vy, -vz, ax, -ay, -az, qw, qx, -qy, -qz, gx, -gy, -gz)
+
+    def _truth(self, s: tuple[float, ...] | None = None) -> Truth:
+        """`Truth` of the current sensor data; `s` is its `_state()` if the caller has it already."""
+        if s is None:
+            s = self._state()
+        sd = self.data.sensordata
+        ep, eq = self._a_eepos, self._a_eequat
+        e = sd[ep : ep + 3].tolist()
+        o = sd[eq : eq + 4].tolist()
+        return Truth(s[4:7], s[7:10], s[13:17], s[17:20], s[10:13], vec_world_to_ned(e), quat_world_flu_to_ned_frd(o),
+                     s[0:2], s[2:4])
 
     def sample_truth(self) -> Truth:
         """Ground truth at the current time without the sensor models (and without drawing from
         their random streams): for a flight stack that takes the truth as its state."""
         mujoco.mj_forward(self.model, self.data)
         self._forwarded = True
-        return self._truth(self.data.sensordata.tolist())
+        return self._truth()
+
+    def sample_state(self) -> tuple[float, ...]:
+        """`sample_truth` without building a `Truth`: the flat `STATE_FIELDS` tuple, what a flight
+        stack that takes the truth as its state reads every sensor step (`truth()` gives the rest
+        of this same state)."""
+        mujoco.mj_forward(self.model, self.data)
+        self._forwarded = True
+        return self._state()
 
     def sample(self) -> PlantSample:
         """Sensor readings at the current time; slower sensors report on their own ticks."""
         mujoco.mj_forward(self.model, self.data)
         self._forwarded = True
         sd = self.data.sensordata.tolist()
-        truth = self._truth(sd)
+        truth = self._truth()
         s = self.sensors
         k = self._tick
         dec = self._decim
