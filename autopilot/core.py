@@ -435,6 +435,7 @@ class FlightCore:
         self.idle_cmd = self.params["MOT_IDLE"]
         self.sensors = SensorMonitors()
         self._imu_monitor = self.sensors.imu
+        self._joints_monitor = self.sensors.joints
         self.incidents = Incidents()  # bad input dropped and handler failures contained, for the links to report
         self.link_lost: str | None = None  # why no sensor data arrives (set by the process shell), None while it does
         self.time_us = 0  # the last step's sensor time
@@ -451,6 +452,7 @@ class FlightCore:
         self.idle = False
         self.sensors = SensorMonitors()
         self._imu_monitor = self.sensors.imu
+        self._joints_monitor = self.sensors.joints
         self.time_us = 0
         self._build()
 
@@ -521,7 +523,7 @@ class FlightCore:
             self.estimator.on_mocap(pos_ned_m, q_wxyz)
 
     def on_joints(self, time_us: int, q_rad, qdot_rad_s) -> None:
-        self.sensors.joints.update(time_us, (q_rad, qdot_rad_s))
+        self._joints_monitor.update(time_us, (q_rad, qdot_rad_s))
         self.bus.joints = JointState(time_us, (q_rad[0], q_rad[1]), (qdot_rad_s[0], qdot_rad_s[1]))
         if not self.armed and self.joint.hold_q is None:  # switched on: the servos hold where the arm is
             self.joint.hold_q = (q_rad[0], q_rad[1])

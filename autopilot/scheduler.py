@@ -15,7 +15,7 @@ from typing import Callable
 LoopFn = Callable[[int, float], None]
 
 
-@dataclass
+@dataclass(slots=True)
 class Loop:
     name: str
     period_us: int

@@ -103,10 +103,8 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
     step_us = plant.step_us
     n_ticks = int(round(cfg.duration_s * 1e6 / step_us))
     log_every = max(1, int(round(1e6 / cfg.log_hz / step_us)))
-    n_rows = n_ticks // log_every + 1
-    plant_rows = np.full((n_rows, len(PLANT_COLUMNS)), np.nan)
-    ap_rows = np.full((n_rows, len(AUTOPILOT_COLUMNS)), np.nan)
-    row = 0
+    plant_rows: list[list[float]] = []  # lists while flying (an append is cheaper than a numpy row store)
+    ap_rows: list[list[float]] = []
     sat_ticks = sat_late = 0
     late_from = int(1e6 / step_us)
     next_event = 0
@@ -116,6 +114,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
     truth_only = cfg.state == "truth"  # the core reads no sensor: the plant skips its sensor models
     for k in range(n_ticks + 1):
         t_us = k * step_us
+        log_now = k % log_every == 0
         while next_event < len(events) and events[next_event].time_s * 1e6 <= t_us:
             core.set_ee_target(events[next_event].target)
             next_event += 1
@@ -126,7 +125,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
             v = _F32_TRUTH.unpack(_F32_TRUTH.pack(*x))
             core.on_joints(t_us, v[0:2], v[2:4])
             core.on_truth(t_us, v[4:7], v[7:10], v[10:13], v[13:17], v[17:20])
-            if k % log_every == 0:
+            if log_now:
                 tr = plant.truth(x)  # the rest of the state just sampled, for the record
         else:
             s = plant.sample()
@@ -158,10 +157,9 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
             sat_ticks += 1
             if k >= late_from:
                 sat_late += 1
-        if k % log_every == 0:
-            plant_rows[row] = plant_row(t_us, tr)
-            ap_rows[row] = autopilot_row(t_us, bus, out)
-            row += 1
+        if log_now:
+            plant_rows.append(plant_row(t_us, tr))
+            ap_rows.append(autopilot_row(t_us, bus, out))
             if progress is not None and k % progress_every == 0:
                 progress(t_us * 1e-6)
         if k == n_ticks:
@@ -176,6 +174,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
     wall = time.perf_counter() - t_wall
     if flight_log is not None:
         flight_log.close()
-    record = merge(plant_rows[:row], ap_rows[:row])
+    record = merge(np.array(plant_rows, dtype=float).reshape(-1, len(PLANT_COLUMNS)),
+                   np.array(ap_rows, dtype=float).reshape(-1, len(AUTOPILOT_COLUMNS)))
     return RunResult(record, n_ticks * step_us * 1e-6, wall, sat_ticks / (n_ticks + 1),
                      sat_late / max(1, n_ticks + 1 - late_from), n_ticks + 1)

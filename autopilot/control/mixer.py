@@ -46,15 +46,39 @@ def effectiveness_quad_x(arm_m: float, km_m: float) -> np.ndarray:
 
 def _fit4(b0: float, b1: float, b2: float, b3: float, d0: float, d1: float, d2: float, d3: float,
           f_max: float) -> float:
-    """Largest s in [0, 1] with 0 <= b_i + s d_i <= f_max for the four rotors."""
+    """Largest s in [0, 1] with 0 <= b_i + s d_i <= f_max for the four rotors (unrolled: it runs
+    twice per attitude update)."""
     s = 1.0
-    for b, d in ((b0, d0), (b1, d1), (b2, d2), (b3, d3)):
-        if d > 0.0:
-            room = (f_max - b) / d
-        elif d < 0.0:
-            room = b / -d
-        else:
-            continue
+    if d0 > 0.0:
+        room = (f_max - b0) / d0
+        if room < s:
+            s = room
+    elif d0 < 0.0:
+        room = b0 / -d0
+        if room < s:
+            s = room
+    if d1 > 0.0:
+        room = (f_max - b1) / d1
+        if room < s:
+            s = room
+    elif d1 < 0.0:
+        room = b1 / -d1
+        if room < s:
+            s = room
+    if d2 > 0.0:
+        room = (f_max - b2) / d2
+        if room < s:
+            s = room
+    elif d2 < 0.0:
+        room = b2 / -d2
+        if room < s:
+            s = room
+    if d3 > 0.0:
+        room = (f_max - b3) / d3
+        if room < s:
+            s = room
+    elif d3 < 0.0:
+        room = b3 / -d3
         if room < s:
             s = room
     return s if s > 0.0 else 0.0
