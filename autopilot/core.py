@@ -429,7 +429,8 @@ class FlightCore:
         if state_source not in STATE_SOURCES:
             raise ValueError(f"unknown state source {state_source!r} (choose from {', '.join(STATE_SOURCES)})")
         self.params = params or ParamStore()
-        self.state_source = state_source
+        self._state_source = state_source
+        self._truth_state = state_source == "truth"  # (looked up on every sample)
         self.armed = False
         self.idle = False  # armed on the ground: rotors at MOT_IDLE, no flight control
         self.idle_cmd = self.params["MOT_IDLE"]
@@ -443,6 +444,11 @@ class FlightCore:
         self._health: EstimatorHealth | None = None
         self.resets: list[tuple[tuple[float, float, float], float]] = []  # estimator jumps, for the commander
         self._build()
+
+    @property
+    def state_source(self) -> str:
+        """"estimated" (the estimator's) or "truth" (the simulator's ground truth), fixed at start."""
+        return self._state_source
 
     def reinitialize(self) -> None:
         """Back to the state after boot (disarmed, a new estimator, no targets, fresh sensor
@@ -499,27 +505,27 @@ class FlightCore:
     # -- inputs ------------------------------------------------------------------------------
     def on_imu(self, time_us: int, accel_frd_m_s2, gyro_frd_rad_s) -> None:
         self._imu_monitor.update(time_us, (accel_frd_m_s2, gyro_frd_rad_s))
-        if self.state_source == "estimated":
+        if not self._truth_state:
             self.estimator.on_imu(accel_frd_m_s2, gyro_frd_rad_s)
 
     def on_mag(self, time_us: int, mag_frd_gauss) -> None:
         self.sensors.mag.update(time_us, mag_frd_gauss)
-        if self.state_source == "estimated":
+        if not self._truth_state:
             self.estimator.on_mag(mag_frd_gauss)
 
     def on_baro(self, time_us: int, pressure_hpa: float, temperature_degc: float = math.nan) -> None:
         self.sensors.baro.update(time_us, (pressure_hpa, temperature_degc))
-        if self.state_source == "estimated":
+        if not self._truth_state:
             self.estimator.on_baro(pressure_hpa)
 
     def on_gps(self, time_us: int, lat_deg: float, lon_deg: float, alt_msl_m: float, vel_ned_m_s) -> None:
         self.sensors.gps.update(time_us, (lat_deg, lon_deg, alt_msl_m, vel_ned_m_s))
-        if self.state_source == "estimated":
+        if not self._truth_state:
             self.estimator.on_gps(lat_deg, lon_deg, alt_msl_m, vel_ned_m_s)
 
     def on_mocap(self, time_us: int, pos_ned_m, q_wxyz) -> None:
         self.sensors.mocap.update(time_us, (pos_ned_m, q_wxyz))
-        if self.state_source == "estimated":
+        if not self._truth_state:
             self.estimator.on_mocap(pos_ned_m, q_wxyz)
 
     def on_joints(self, time_us: int, q_rad, qdot_rad_s) -> None:
@@ -529,7 +535,7 @@ class FlightCore:
             self.joint.hold_q = (q_rad[0], q_rad[1])
 
     def on_truth(self, time_us: int, pos_ned_m, vel_ned_m_s, acc_ned_m_s2, q_wxyz, omega_frd_rad_s) -> None:
-        if self.state_source == "truth":
+        if self._truth_state:
             self.estimator.on_truth(pos_ned_m, vel_ned_m_s, acc_ned_m_s2, q_wxyz, omega_frd_rad_s)
 
     # -- what the estimator knows ------------------------------------------------------------

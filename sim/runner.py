@@ -165,7 +165,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
         if k == n_ticks:
             break
         rc, jt = out.rotor_cmd, out.joint_tau_nm
-        u = _F32_6.unpack(_F32_6.pack(rc[0], rc[1], rc[2], rc[3], jt[0] / tau_max, jt[1] / tau_max))
+        u = _F32_6.unpack(_F32_6.pack(*rc, jt[0] / tau_max, jt[1] / tau_max))  # (rotor_cmd: 4 values)
         if has_faults:
             plant.apply(*faults.actuators(t_us, u[0:4], (u[4] * servo_max, u[5] * servo_max)))
         else:

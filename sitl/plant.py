@@ -95,6 +95,7 @@ class Plant:
         self.model.opt.timestep = 1.0 / physics_hz
         self.data = mujoco.MjData(self.model)
         self._ctrl = memoryview(self.data.ctrl)
+        self._sensordata = memoryview(self.data.sensordata)  # (a memoryview reads faster than the array)
         self.substeps = physics_hz // rates.imu_hz
         self.step_us = 1_000_000 // rates.imu_hz
         self.seed = seed
@@ -237,7 +238,7 @@ class Plant:
     def _state(self) -> tuple[float, ...]:
         """The body and joint state of `STATE_FIELDS` from the sensor data, NED/FRD, flat."""
         (fx, fy, fz, gx, gy, gz, px, py, pz, qw, qx, qy, qz, vx, vy, vz, j1, j2, jd1, jd2) = \
-            self._state_struct.unpack_from(self.data.sensordata)
+            self._state_struct.unpack_from(self._sensordata)
         # specific force (body FLU) -> world acceleration: a = R f + g
         ax = (1 - 2 * (qy * qy + qz * qz)) * fx + 2 * (qx * qy - qw * qz) * fy + 2 * (qx * qz + qw * qy) * fz
         ay = 2 * (qx * qy + qw * qz) * fx + (1 - 2 * (qx * qx + qz * qz)) * fy + 2 * (qy * qz - qw * qx) * fz
