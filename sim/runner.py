@@ -77,6 +77,7 @@ class RunResult:
     rotor_saturation_frac: float
     rotor_saturation_after_1s_frac: float
     ticks: int
+    cpu_time_s: float | None = None  # the flight loop's CPU time (this process): robust to a shared machine
 
 
 def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
@@ -110,7 +111,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
     next_event = 0
     bus = core.bus
     progress_every = max(1, n_ticks // 100)
-    t_wall = time.perf_counter()
+    t_wall, t_cpu = time.perf_counter(), time.process_time()
     truth_only = cfg.state == "truth"  # the core reads no sensor: the plant skips its sensor models
     for k in range(n_ticks + 1):
         t_us = k * step_us
@@ -171,10 +172,10 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
         else:
             plant.apply(u, (u[4] * servo_max, u[5] * servo_max))  # (apply reads the first four rotors)
         plant.advance()
-    wall = time.perf_counter() - t_wall
+    wall, cpu = time.perf_counter() - t_wall, time.process_time() - t_cpu
     if flight_log is not None:
         flight_log.close()
     record = merge(np.array(plant_rows, dtype=float).reshape(-1, len(PLANT_COLUMNS)),
                    np.array(ap_rows, dtype=float).reshape(-1, len(AUTOPILOT_COLUMNS)))
     return RunResult(record, n_ticks * step_us * 1e-6, wall, sat_ticks / (n_ticks + 1),
-                     sat_late / max(1, n_ticks + 1 - late_from), n_ticks + 1)
+                     sat_late / max(1, n_ticks + 1 - late_from), n_ticks + 1, cpu)

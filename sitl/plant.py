@@ -20,7 +20,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from sitl.frames import quat_world_flu_to_ned_frd, vec_world_to_ned
+from sitl.frames import vec_world_to_ned
 from sitl.model.presets import (
     ARM_JOINTS,
     ROTOR_ACTUATORS,
@@ -41,6 +41,7 @@ from sitl.sensors import (
 )
 
 KEYFRAMES = ("hover", "ground")
+_VEC3, _VEC4 = struct.Struct("=3d"), struct.Struct("=4d")
 # `Plant.sample_state()`'s flat tuple, NED/FRD: joints, then what HIL_STATE_QUATERNION carries
 STATE_FIELDS = ("q1_rad", "q2_rad", "qdot1_rad_s", "qdot2_rad_s", "pos_n_m", "pos_e_m", "pos_d_m",
                 "vel_n_m_s", "vel_e_m_s", "vel_d_m_s", "acc_n_m_s2", "acc_e_m_s2", "acc_d_m_s2",
@@ -198,9 +199,9 @@ class Plant:
         if self._forwarded:
             mujoco.mj_step2(m, d)
             n -= 1
-        for _ in range(n):
-            mujoco.mj_step(m, d)
-        self._forwarded = False
+            self._forwarded = False
+        if n:
+            mujoco.mj_step(m, d, n)
         self._tick += 1
 
     def lock_joint(self, joint: int, q_rad: float | None) -> None:
@@ -250,12 +251,11 @@ class Plant:
         """`Truth` of the current sensor data; `s` is its `_state()` if the caller has it already."""
         if s is None:
             s = self._state()
-        sd = self.data.sensordata
-        ep, eq = self._a_eepos, self._a_eequat
-        e = sd[ep : ep + 3].tolist()
-        o = sd[eq : eq + 4].tolist()
-        return Truth(s[4:7], s[7:10], s[13:17], s[17:20], s[10:13], vec_world_to_ned(e), quat_world_flu_to_ned_frd(o),
-                     s[0:2], s[2:4])
+        sd = self._sensordata
+        ex, ey, ez = _VEC3.unpack_from(sd, self._a_eepos * 8)
+        ew, eqx, eqy, eqz = _VEC4.unpack_from(sd, self._a_eequat * 8)
+        return Truth(s[4:7], s[7:10], s[13:17], s[17:20], s[10:13], (ex, -ey, -ez), (ew, eqx, -eqy, -eqz),
+                     s[0:2], s[2:4])  # (the end-effector's frames as in _state)
 
     def sample_truth(self) -> Truth:
         """Ground truth at the current time without the sensor models (and without drawing from
