@@ -101,6 +101,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
     tau_max, servo_max = params["AM_TAU_MAX_NM"], plant.servo_torque_max_nm
     flight_log = FlightLogger(cfg.ulog_dir, core, params) if cfg.ulog_dir is not None else None
     events = sorted(cfg.targets, key=lambda e: e.time_s)
+    n_events = len(events)
     step_us = plant.step_us
     n_ticks = int(round(cfg.duration_s * 1e6 / step_us))
     log_every = max(1, int(round(1e6 / cfg.log_hz / step_us)))
@@ -116,7 +117,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
     for k in range(n_ticks + 1):
         t_us = k * step_us
         log_now = k % log_every == 0
-        while next_event < len(events) and events[next_event].time_s * 1e6 <= t_us:
+        while next_event < n_events and events[next_event].time_s * 1e6 <= t_us:
             core.set_ee_target(events[next_event].target)
             next_event += 1
         if has_faults:

@@ -240,10 +240,11 @@ class Plant:
         """The body and joint state of `STATE_FIELDS` from the sensor data, NED/FRD, flat."""
         (fx, fy, fz, gx, gy, gz, px, py, pz, qw, qx, qy, qz, vx, vy, vz, j1, j2, jd1, jd2) = \
             self._state_struct.unpack_from(self._sensordata)
-        # specific force (body FLU) -> world acceleration: a = R f + g
-        ax = (1 - 2 * (qy * qy + qz * qz)) * fx + 2 * (qx * qy - qw * qz) * fy + 2 * (qx * qz + qw * qy) * fz
-        ay = 2 * (qx * qy + qw * qz) * fx + (1 - 2 * (qx * qx + qz * qz)) * fy + 2 * (qy * qz - qw * qx) * fz
-        az = 2 * (qx * qz - qw * qy) * fx + 2 * (qy * qz + qw * qx) * fy + (1 - 2 * (qx * qx + qy * qy)) * fz - self._g
+        # specific force (body FLU) -> world acceleration: a = R f + g (each product once)
+        xx, yy, zz, xy, wz, xz, wy, yz, wx = qx * qx, qy * qy, qz * qz, qx * qy, qw * qz, qx * qz, qw * qy, qy * qz, qw * qx
+        ax = (1 - 2 * (yy + zz)) * fx + 2 * (xy - wz) * fy + 2 * (xz + wy) * fz
+        ay = 2 * (xy + wz) * fx + (1 - 2 * (xx + zz)) * fy + 2 * (yz - wx) * fz
+        az = 2 * (xz - wy) * fx + 2 * (yz + wx) * fy + (1 - 2 * (xx + yy)) * fz - self._g
         # MuJoCo world/FLU -> NED/FRD (sitl.frames: C = diag(1, -1, -1), q -> (w, x, -y, -z)), inlined
         return (j1, j2, jd1, jd2, px, -py, -pz, vx, -vy, -vz, ax, -ay, -az, qw, qx, -qy, -qz, gx, -gy, -gz)
 

@@ -88,7 +88,11 @@ def _integrate(i: float, e: float, dt: float, window: float, lim: float) -> floa
 
 def _all_finite(*groups) -> bool:
     isf = math.isfinite
-    return all(isf(x) for grp in groups for x in grp)
+    for grp in groups:
+        for x in grp:
+            if not isf(x):
+                return False
+    return True
 
 
 class PositionPid:
