@@ -306,3 +306,50 @@ def test_gyro_noise_std():
     gyro = np.array([plant.sample().imu.gyro_frd_rad_s for _ in range(2000)])
     std = gyro.std(axis=0, ddof=1)
     np.testing.assert_allclose(std, noise.gyro_noise_rad_s, rtol=0.2)
+
+
+def test_sample_state_is_the_truth_in_state_fields_order():
+    """`Plant.sample_state()` (the truth-state runner's per-step read) gives, in STATE_FIELDS order
+    and NED/FRD, the joints, the IMU site's position, velocity, kinematic acceleration, attitude
+    and body rates, checked against MuJoCo's own site kinematics while the vehicle tilts, spins,
+    translates and the arm moves."""
+    from sitl.frames import quat_world_flu_to_ned_frd
+    from sitl.plant import STATE_FIELDS
+
+    plant = quiet_plant("paper")
+    m, d = plant.model, plant.data
+    d.qpos[3:7] = np.array([0.95, 0.12, -0.2, 0.18]) / np.linalg.norm([0.95, 0.12, -0.2, 0.18])
+    d.qvel[:6] = [0.3, -0.4, 0.2, 0.5, -0.7, 0.9]  # free joint: world linear, body angular
+    dofs = [int(m.jnt_dofadr[m.joint(j).id]) for j in ARM_JOINTS]
+    adrs = [int(m.jnt_qposadr[m.joint(j).id]) for j in ARM_JOINTS]
+    d.qpos[adrs] = [0.4, -0.3]
+    d.qvel[dofs] = [1.1, -0.8]
+    d.ctrl[:4] = [0.7, 0.2, 0.5, 0.9]  # uneven rotors: an angular acceleration too
+    x = dict(zip(STATE_FIELDS, plant.sample_state(), strict=True))
+    site = m.site("imu").id
+    ang_lin = np.zeros(6)
+    mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, site, ang_lin, 0)
+    omega_flu = np.zeros(6)
+    mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, site, omega_flu, 1)
+    acc = np.zeros(6)
+    mujoco.mj_objectAcceleration(m, d, mujoco.mjtObj.mjOBJ_SITE, site, acc, 0)
+    q_wb = np.zeros(4)
+    mujoco.mju_mat2Quat(q_wb, d.site_xmat[site])
+    q_nb = np.array(quat_world_flu_to_ned_frd(q_wb))
+    q = np.array([x["q_w"], x["q_x"], x["q_y"], x["q_z"]])
+    np.testing.assert_allclose([x["q1_rad"], x["q2_rad"], x["qdot1_rad_s"], x["qdot2_rad_s"]],
+                               [0.4, -0.3, 1.1, -0.8], atol=1e-12)
+    np.testing.assert_allclose([x["pos_n_m"], x["pos_e_m"], x["pos_d_m"]], vec_world_to_ned(d.site_xpos[site]),
+                               atol=1e-12)
+    np.testing.assert_allclose([x["vel_n_m_s"], x["vel_e_m_s"], x["vel_d_m_s"]], vec_world_to_ned(ang_lin[3:]),
+                               atol=1e-12)
+    # (MuJoCo's body accelerations carry gravity as a base acceleration: the kinematic one is that + g)
+    np.testing.assert_allclose([x["acc_n_m_s2"], x["acc_e_m_s2"], x["acc_d_m_s2"]],
+                               vec_world_to_ned(acc[3:] + m.opt.gravity), atol=1e-9)
+    assert abs(x["acc_d_m_s2"]) > 0.1  # (not hovering: the check sees the acceleration)
+    assert min(np.abs(q - q_nb).max(), np.abs(q + q_nb).max()) < 1e-12
+    np.testing.assert_allclose([x["omega_f_rad_s"], x["omega_r_rad_s"], x["omega_d_rad_s"]],
+                               vec_world_to_ned(omega_flu[:3]), atol=1e-12)
+    # the Truth of the same sample carries the same numbers
+    tr = plant.truth(tuple(x.values()))
+    assert tr == plant.truth() and tr.q_rad == (x["q1_rad"], x["q2_rad"]) and tr.omega_frd_rad_s[2] == x["omega_d_rad_s"]
