@@ -72,16 +72,32 @@ class Clik:
         self.K = np.array([k_pos] * 3 + [k_att] * 3)
         self.rtol = rtol
         self.q_min, self.q_max = q_min_rad, q_max_rad
-        self.gamma_r = np.zeros(6)
+        self._gamma = [0.0] * 6  # gamma_r as floats: what `update` reads and writes
+        self._gamma_np: np.ndarray | None = None  # its array, made when someone asks for it
         self.svd_solves = 0  # updates that took the SVD path (near-singular, or a tiny tolerance)
 
+    @property
+    def gamma_r(self) -> np.ndarray:
+        """The reference gamma_r (x, y, z NED m, yaw, q1, q2 rad) as an array; a change made in place
+        (an estimator reset's shift) is the reference the next update starts from. The update itself
+        works on floats, so the array is made only when asked for (not at every update)."""
+        g = self._gamma_np
+        if g is None:
+            g = self._gamma_np = np.array(self._gamma)
+        return g
+
+    @gamma_r.setter
+    def gamma_r(self, value) -> None:
+        self._gamma_np = np.array(value, dtype=float)
+
     def reset(self, gamma0) -> None:
-        self.gamma_r = np.array(gamma0, dtype=float)
+        self.gamma_r = gamma0
 
     def update(self, x_ed_pos, x_ed_ypr, xdot_ed, sigma_b, sigma_dot_b, dt_s: float) -> ClikOutput:
         """x_ed_pos (NED m), x_ed_ypr (yaw, pitch, roll rad; roll ignored), xdot_ed (6: m/s and
         Euler rates), sigma_b = (pitch, roll) measured, sigma_dot_b their rates."""
-        g0, g1, g2, yaw, q1, q2 = self.gamma_r.tolist()
+        g = self._gamma_np
+        g0, g1, g2, yaw, q1, q2 = self._gamma if g is None else g.tolist()
         pitch, roll = sigma_b
         geo = self.geom
         cy, sy = math.cos(yaw), math.sin(yaw)
@@ -138,13 +154,18 @@ class Clik:
               q1 + gdot[4] * dt_s, q2 + gdot[5] * dt_s]
         gn[4] = lo if gn[4] < lo else (hi if gn[4] > hi else gn[4])
         gn[5] = lo if gn[5] < lo else (hi if gn[5] > hi else gn[5])
-        self.gamma_r = np.array(gn)
+        self._gamma, self._gamma_np = gn, None
         return ClikOutput(tuple(gn), tuple(gdot), (pex, pey, pez), (ye, pe, re), err)
 
     def _locks(self, q, gdot) -> list[int]:
         """Joints (0, 1) at a limit that `gdot` drives further out."""
-        return [i for i in range(2) if (q[i] <= self.q_min and gdot[4 + i] < 0.0)
-                or (q[i] >= self.q_max and gdot[4 + i] > 0.0)]
+        lo, hi = self.q_min, self.q_max
+        locked = []
+        if (q[0] <= lo and gdot[4] < 0.0) or (q[0] >= hi and gdot[4] > 0.0):
+            locked.append(0)
+        if (q[1] <= lo and gdot[5] < 0.0) or (q[1] >= hi and gdot[5] > 0.0):
+            locked.append(1)
+        return locked
 
     def _solve(self, vlx, vly, vlz, vax, vay, vaz, rx, ry, R0, R1, R2, u1x, u1z, u2x, u2z, q):
         """J_gamma^+ v by the structure (module docstring), joints at their limits locked."""
