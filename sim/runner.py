@@ -114,6 +114,10 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
     progress_every = max(1, n_ticks // 100)
     t_wall, t_cpu = time.perf_counter(), time.process_time()
     truth_only = cfg.state == "truth"  # the core reads no sensor: the plant skips its sensor models
+    # the per-step calls bound once: this loop is the hot path (about 1.7 % of its instructions)
+    sample_state, on_joints, on_truth, step, apply, advance = (plant.sample_state, core.on_joints, core.on_truth,
+                                                               core.step, plant.apply, plant.advance)
+    pack20, unpack20, pack6, unpack6 = _F32_TRUTH.pack, _F32_TRUTH.unpack, _F32_6.pack, _F32_6.unpack
     for k in range(n_ticks + 1):
         t_us = k * step_us
         log_now = k % log_every == 0
@@ -123,10 +127,10 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
         if has_faults:
             faults.before_sample(plant, t_us)
         if truth_only:
-            x = plant.sample_state()  # sitl.plant.STATE_FIELDS
-            v = _F32_TRUTH.unpack(_F32_TRUTH.pack(*x))
-            core.on_joints(t_us, v[0:2], v[2:4])
-            core.on_truth(t_us, v[4:7], v[7:10], v[10:13], v[13:17], v[17:20])
+            x = sample_state()  # sitl.plant.STATE_FIELDS
+            v = unpack20(pack20(*x))
+            on_joints(t_us, v[0:2], v[2:4])
+            on_truth(t_us, v[4:7], v[7:10], v[10:13], v[13:17], v[17:20])
             if log_now:
                 tr = plant.truth(x)  # the rest of the state just sampled, for the record
         else:
@@ -149,7 +153,7 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
             if s.joints is not None:
                 j = _F32_4.unpack(_F32_4.pack(*s.joints.q_rad, *s.joints.qdot_rad_s))
                 core.on_joints(t_us, j[0:2], j[2:4])
-        out = core.step(t_us)
+        out = step(t_us)
         if flight_log is not None:
             flight_log.after_step(t_us, out)
         if on_sample is not None:
@@ -167,12 +171,12 @@ def run(cfg: RunConfig, progress: Callable[[float], None] | None = None,
         if k == n_ticks:
             break
         rc, jt = out.rotor_cmd, out.joint_tau_nm
-        u = _F32_6.unpack(_F32_6.pack(*rc, jt[0] / tau_max, jt[1] / tau_max))  # (rotor_cmd: 4 values)
+        u = unpack6(pack6(*rc, jt[0] / tau_max, jt[1] / tau_max))  # (rotor_cmd: 4 values)
         if has_faults:
-            plant.apply(*faults.actuators(t_us, u[0:4], (u[4] * servo_max, u[5] * servo_max)))
+            apply(*faults.actuators(t_us, u[0:4], (u[4] * servo_max, u[5] * servo_max)))
         else:
-            plant.apply(u, (u[4] * servo_max, u[5] * servo_max))  # (apply reads the first four rotors)
-        plant.advance()
+            apply(u, (u[4] * servo_max, u[5] * servo_max))  # (apply reads the first four rotors)
+        advance()
     wall, cpu = time.perf_counter() - t_wall, time.process_time() - t_cpu
     if flight_log is not None:
         flight_log.close()
