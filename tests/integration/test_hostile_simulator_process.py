@@ -116,3 +116,110 @@ def test_the_autopilot_process_refuses_to_arm_on_nan_accelerometer_data_and_stay
     assert any(t.startswith("Arming denied: ") and "accel not finite" in t for t in texts), texts
     assert alive and hb is not None and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
     assert "Traceback" not in output
+
+
+# -- the same in flight: the process flying in lockstep with a fake simulator ----------------------
+
+
+class LockstepHostileSimulator(threading.Thread):
+    """A lockstep plant (the real MuJoCo model, the autopilot's commands applied every step) that
+    sends every HIL_SENSOR's x acceleration as NaN from `bad_from_s` of sensor time on."""
+
+    def __init__(self, port: int, bad_from_s: float):
+        super().__init__(daemon=True)
+        from sitl.hil import PlantLink
+        from sitl.plant import Plant
+
+        self.plant = Plant("realistic", seed=0)
+        self.plant.reset("hover")
+        self.hil = PlantLink(self.plant.servo_torque_max_nm, self.plant.step_us)
+        self.server = socket.create_server(("127.0.0.1", port))
+        self.server.settimeout(30.0)
+        self.bad_from_us = int(bad_from_s * 1e6)
+        self.stopped = threading.Event()
+        self.armed_at_bad = None  # the autopilot's armed flag in its reply to the first bad sample
+        self.armed_last = None
+        self.min_z_m = 0.0  # highest point reached (NED z, negative up)
+
+    def run(self) -> None:
+        conn, _ = self.server.accept()
+        conn.settimeout(5.0)
+        parser, codec = Codec(1, 200), Codec(1, 200)
+        rotor, tau = tuple(self.plant.data.ctrl[:4]), tuple(self.plant.data.ctrl[4:6])
+        try:
+            while not self.stopped.is_set():
+                s = self.plant.sample()
+                data = self.hil.sample_bytes(s)
+                bad = s.time_us >= self.bad_from_us
+                if bad:
+                    out = b""
+                    for m in parser.parse(data, final=True):
+                        if m.get_type() == "HIL_SENSOR":
+                            m.xacc = math.nan
+                        out += codec.pack(m)
+                    data = out
+                conn.sendall(data)
+                answered = False
+                while not answered:  # lockstep: the reply to this sample before the next step
+                    chunk = conn.recv(65536)
+                    if not chunk:
+                        return
+                    for cmd in self.hil.receive(chunk):
+                        rotor, tau = cmd.rotor_cmd, cmd.joint_tau_nm
+                        answered = answered or cmd.time_usec == self.hil.last_sample_time_usec
+                        self.armed_last = cmd.armed
+                        if bad and self.armed_at_bad is None:
+                            self.armed_at_bad = cmd.armed
+                    acks = self.hil.take_outbox()
+                    if acks:
+                        conn.sendall(acks)
+                self.min_z_m = min(self.min_z_m, s.truth.pos_ned_m[2])
+                self.plant.apply(rotor, tau)
+                self.plant.advance()
+        except OSError:
+            pass
+        finally:
+            conn.close()
+            self.server.close()
+
+
+def test_nan_accelerometer_data_in_flight_terminates_the_process_s_flight_and_it_stays_up(tmp_path):
+    """The README's "the same in flight" row against the real process: armed and hovering from the
+    tuned_estimated scenario, then every accelerometer sample NaN: "Attitude invalid: IMU: bad data
+    (accel not finite)", the failsafe terminates (the replies' armed flag drops), the process stays up."""
+    instance = free_instance()
+    sim = LockstepHostileSimulator(4560 + instance, bad_from_s=4.0)
+    sim.start()
+    register_with_mavutil()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + instance}", dialect="aerial_manipulation",
+                                     source_system=245, source_component=190)
+    out = open(tmp_path / "autopilot.out", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "autopilot.main", "--instance", str(instance), "--scenario",
+                             str(REPO / "missions" / "scenarios" / "tuned_estimated.toml"), "--speed-factor", "1",
+                             "--params-file", str(tmp_path / "params.txt")],
+                            cwd=REPO, stdout=out, stderr=subprocess.STDOUT)
+    joiner, texts = StatustextJoiner(), []
+    try:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and not any(t.startswith("Failsafe (attitude invalid)") for t in texts):
+            m = gcs.recv_match(type="STATUSTEXT", blocking=True, timeout=0.2)
+            if m is not None and m.get_srcSystem() == instance + 1:
+                t = joiner.feed(m)
+                if t is not None:
+                    texts.append(t)
+        time.sleep(0.5)
+        alive = proc.poll() is None
+        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3.0)
+    finally:
+        sim.stopped.set()
+        stop(proc)
+        gcs.close()
+        out.close()
+    output = (tmp_path / "autopilot.out").read_text()
+    assert sim.armed_at_bad is True, (sim.armed_at_bad, output[-2000:])  # it was flying when the data went bad
+    assert sim.min_z_m < -1.0  # in the air (the hover keyframe is about 2 m up)
+    assert any(t.startswith("Attitude invalid: IMU: bad data (accel not finite)") for t in texts), texts
+    assert "Failsafe (attitude invalid): terminating" in texts, texts
+    assert sim.armed_last is False, "the replies still say armed after the termination"
+    assert alive and hb is not None and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert "Traceback" not in output
