@@ -28,7 +28,7 @@ from autopilot.geo import LocalOrigin
 from autopilot.geofence import Geofence
 from autopilot.health_checks import Context, HealthChecks, Report
 from autopilot.land_detector import LandDetector
-from autopilot.modes.base import ACCEPTED, Events, FlightMode, Result
+from autopilot.modes.base import ACCEPTED, Events, FlightMode, Result, auto_limits
 from autopilot.modes.descend import DescendMode
 from autopilot.modes.follow_target import FollowTargetMode, TargetFix
 from autopilot.modes.land import LandMode
@@ -56,6 +56,7 @@ REPORTED_AS = {"DESCEND": "LAND"}
 # trajectory and end-effector setpoints, not attitude ones.
 NEEDS_POSITION = {"POSCTL", "ORBIT", "TAKEOFF", "LOITER", "MISSION", "RTL", "LAND", "FOLLOW_TARGET", "OFFBOARD"}
 FORCE_MAGIC = 21196  # PX4's "skip the checks" value of COMPONENT_ARM_DISARM param2
+UPDATE_PERIOD_US = 20_000  # the commander (modes, failsafes) runs at 50 Hz
 
 R = mavlink  # short alias for enums
 
@@ -194,6 +195,28 @@ class Commander:
             shaper = TranslationShaper(shaper.dt_s)  # from the vehicle's own motion
             shaper.reset(st.pos_ned_m, st.vel_ned_m_s, st.acc_ned_m_s2)
         return shaper.stopping_point(limits)
+
+    def braking_point(self) -> tuple[float, float, float]:
+        """Where a hold started now brings the vehicle to rest (GF_PREDICT's test point): the body
+        reference braking within the hold's auto limits (MPC_ACC_HOR, MPC_JERK_AUTO, MPC_ACC_UP_MAX /
+        MPC_ACC_DOWN_MAX) from its velocity and the acceleration it has under way, as LOITER's hold
+        point, plus one commander period of travel at that velocity (PX4's check-interval term: the
+        next check may come one period late).
+
+        PX4's predictor (GeofenceBreachAvoidance::computeBrakingDistanceMultirotor) brakes with
+        the same limits but from an assumed worst-case acceleration max(MPC_ACC_HOR,
+        MPC_ACC_HOR_MAX) along the motion: with the defaults that is 5.4 m at rest, so a fence
+        smaller than that is "breached" by a hovering vehicle (PX4 removed GF_PREDICT for it). The
+        reference's own acceleration is known here, so it is used instead."""
+        shaper = self.core.reference.translation
+        if self.core.bus.reference is not None and self.core.reference.body_active:
+            vel = shaper.vel
+        else:
+            st = self.core.bus.state
+            vel = st.vel_ned_m_s if st is not None else (0.0, 0.0, 0.0)
+        stop = self.stopping_point(auto_limits(self))
+        dt = UPDATE_PERIOD_US * 1e-6
+        return (stop[0] + vel[0] * dt, stop[1] + vel[1] * dt, stop[2] + vel[2] * dt)
 
     def shaper_locked(self) -> bool:
         """The body reference has reached the mode's setpoint (and follows it)."""
@@ -438,7 +461,7 @@ class Commander:
     def update(self, now_us: int) -> Events:
         """Run the active mode, the land detector and the failsafes; returns (and clears) the events."""
         self._now_us = now_us
-        if self._last_update_us is not None and now_us - self._last_update_us < 20_000:
+        if self._last_update_us is not None and now_us - self._last_update_us < UPDATE_PERIOD_US:
             return self._take_events()
         dt_s = 0.02 if self._last_update_us is None else min((now_us - self._last_update_us) * 1e-6, 0.1)
         self._last_update_us = now_us

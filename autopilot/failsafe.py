@@ -14,7 +14,7 @@ says which PX4 parameter chooses the action and how its values map onto the acti
 | the local position is back while descending | - | hold |
 | actuator failure: an arm servo or joint encoder (ServoCheck, JointEncoderCheck), an injected motor failure (MotorCheck) | COM_ACT_FAIL_ACT | 0 warning, 1 hold, 2 land, 3 return, 4 terminate |
 | battery below BAT_EMERGEN_THR / BAT_CRIT_THR / BAT_LOW_THR (BatteryCheck), each once per flight | COM_LOW_BAT_ACT | emergency: 0 warning, 2-3 land; critical: 0 warning, 2 land, 3 return; low: a warning |
-| geofence breach (actual or, with GF_PREDICT, predicted stopping point) | GF_ACTION | 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land |
+| geofence breach (actual or, with GF_PREDICT, where a hold started now would stop: `Commander.braking_point`) | GF_ACTION | 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land |
 | data-link loss: no GCS heartbeat for COM_DL_LOSS_T, once one was seen | NAV_DLL_ACT | 0 none, 1 hold, 2 return, 3 land, 5 terminate, 6 disarm |
 | RC loss: no MANUAL_CONTROL for COM_RC_LOSS_T once used armed (COM_RCL_EXCEPT exempts) | NAV_RCL_ACT | as NAV_DLL_ACT |
 | offboard loss: no setpoint for COM_OF_LOSS_T in OFFBOARD | COM_OBL_RC_ACT | 0-2, 5 hold, 3 return, 4 land, 6-7 disarm |
@@ -260,12 +260,9 @@ class Failsafes:
         st = c.core.bus.state
         if st is None:
             return None
-        point = st.pos_ned_m
-        if int(p["GF_PREDICT"]):
-            vx, vy, vz = st.vel_ned_m_s
-            k = 0.5 * math.hypot(vx, vy) / p["MPC_ACC_HOR"]
-            kz = 0.5 * abs(vz) / min(p["MPC_ACC_UP_MAX"], p["MPC_ACC_DOWN_MAX"])
-            point = (point[0] + vx * k, point[1] + vy * k, point[2] + vz * kz)
+        # GF_PREDICT: where the hold would bring the vehicle to rest (jerk and the acceleration under
+        # way included), so the hold starts while it can still stop inside
+        point = c.braking_point() if int(p["GF_PREDICT"]) else st.pos_ned_m
         reason = c.geofence_violation(point)
         if reason is None:
             self.fence_breached = False
