@@ -107,6 +107,47 @@ def test_gf_predict_acts_before_the_fence_is_crossed(make_sim):
     assert max(track) < 20.0 + 2.0
 
 
+GF_MARGIN_M = 0.5  # how far past the fence a predicted hold may come to rest (the reference's stop moves
+# up to one commander period past it between two checks, and the position loop lags the reference)
+
+
+@pytest.mark.parametrize("stick", [300, 600])
+def test_gf_predict_stops_a_posctl_push_at_a_small_fence_and_the_sticks_do_not_push_on(make_sim, stick):
+    # Given a 1.5 m GF_MAX_HOR_DIST fence, GF_ACTION hold, GF_PREDICT on, hovering at home in POSCTL with the
+    # sticks centred (and no breach predicted while hovering there)
+    sim = make_sim("ground", overrides={"GF_MAX_HOR_DIST": 1.5, "GF_ACTION": 2, "GF_PREDICT": 1})
+    sim.fly(0.5)
+    sim.takeoff()
+    fence = sim.params["GF_MAX_HOR_DIST"]
+    home = sim.home
+
+    def sticks(s, x):
+        s.send(M.MAVLink_manual_control_message(1, x, 0, 500, 0, 0))
+
+    sticks(sim, 0)
+    assert sim.set_mode(3, 0).result == OK
+    mark = sim.mark()
+    sim.fly(1.0, hook=lambda s: sticks(s, 0))
+    assert sim.nav == "POSCTL" and not any("Geofence" in t for t in sim.texts(mark))
+    # When the pitch stick pushes north (x = 300 or 600) and stays there, through the hold
+    track = []
+
+    def push(s):
+        sticks(s, stick)
+        track.append((s.nav, math.hypot(s.pos[0] - home[0], s.pos[1] - home[1])))
+    assert sim.fly(10.0, until=lambda: sim.nav == "LOITER", hook=push)
+    at_hold = track[-1][1]
+    sim.fly(4.0, hook=push)
+    settled = [r for _, r in track[-100:]]  # the last 2 s
+    # Then the hold starts while the vehicle is still well inside, it comes to rest within GF_MARGIN_M of the
+    # fence, and the sticks do not move it during the hold (PX4: only COM_RC_OVERRIDE hands them back)
+    assert sim.nav == "LOITER" and {n for n, _ in track[-200:]} == {"LOITER"}
+    assert at_hold < fence
+    assert max(r for _, r in track) < fence + GF_MARGIN_M
+    assert max(settled) - min(settled) < 0.05
+    assert sum("Geofence violation" in t for t in sim.texts(mark)) == 1
+
+
 def test_orbit_direction_radius_and_velocity_limits(flying_sim):
     # Given a hovering vehicle
     sim = flying_sim
