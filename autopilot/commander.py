@@ -196,6 +196,19 @@ class Commander:
             shaper.reset(st.pos_ned_m, st.vel_ned_m_s, st.acc_ned_m_s2)
         return shaper.stopping_point(limits)
 
+    def hold_limits(self, speed_xy_m_s: float = 0.0):
+        """The limits a hold brakes with: the auto limits (PX4's loiter), its accelerations and jerk
+        raised to those of the setpoint being flown (offboard's MPC_ACC_HOR_MAX, POSCTL's
+        MPC_JERK_MAX), so a hold never brakes more weakly than the motion it stops was made (PX4
+        brakes at MPC_ACC_HOR / MPC_JERK_AUTO whatever the mode was)."""
+        lim = auto_limits(self, speed_xy_m_s)
+        t = self.core.bus.trajectory_setpoint
+        if t is None or t.limits is None or not self.core.reference.body_active:
+            return lim
+        f = t.limits
+        return lim._replace(acc_xy_m_s2=max(lim.acc_xy_m_s2, f.acc_xy_m_s2), acc_up_m_s2=max(lim.acc_up_m_s2, f.acc_up_m_s2),
+                            acc_down_m_s2=max(lim.acc_down_m_s2, f.acc_down_m_s2), jerk_m_s3=max(lim.jerk_m_s3, f.jerk_m_s3))
+
     def braking_point(self) -> tuple[float, float, float]:
         """Where a hold started now brings the vehicle to rest (GF_PREDICT's test point): the body
         reference braking within the hold's auto limits (MPC_ACC_HOR, MPC_JERK_AUTO, MPC_ACC_UP_MAX /
@@ -206,15 +219,15 @@ class Commander:
         PX4's predictor (GeofenceBreachAvoidance::computeBrakingDistanceMultirotor) brakes with
         the same limits but from an assumed worst-case acceleration max(MPC_ACC_HOR,
         MPC_ACC_HOR_MAX) along the motion: with the defaults that is 5.4 m at rest, so a fence
-        smaller than that is "breached" by a hovering vehicle (PX4 removed GF_PREDICT for it). The
-        reference's own acceleration is known here, so it is used instead."""
+        smaller than that would be "breached" by a hovering vehicle (PX4 has since removed GF_PREDICT
+        as experimental). The reference's own acceleration is known here, so it is used instead."""
         shaper = self.core.reference.translation
         if self.core.bus.reference is not None and self.core.reference.body_active:
             vel = shaper.vel
         else:
             st = self.core.bus.state
             vel = st.vel_ned_m_s if st is not None else (0.0, 0.0, 0.0)
-        stop = self.stopping_point(auto_limits(self))
+        stop = self.stopping_point(self.hold_limits())
         dt = UPDATE_PERIOD_US * 1e-6
         return (stop[0] + vel[0] * dt, stop[1] + vel[1] * dt, stop[2] + vel[2] * dt)
 

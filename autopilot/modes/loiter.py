@@ -30,12 +30,15 @@ class LoiterMode(FlightMode):
         if self._pending is None:
             if not c.armed or c.landed:
                 return ACCEPTED
-            self._pending = (c.stopping_point(auto_limits(c)), c.ref_yaw(), 0.0)
+            lim = c.hold_limits()
+            self._pending = (c.stopping_point(lim), c.ref_yaw(), 0.0)
+        else:
+            lim = auto_limits(self.c, self._pending[2])
         pos, yaw, speed = self._pending
         self._pending = None
         if c.armed and not c.landed:
             c.core.set_attitude_target(None)
-            c.core.set_trajectory_setpoint(position_setpoint(now_us, pos, yaw, auto_limits(c, speed)))
+            c.core.set_trajectory_setpoint(position_setpoint(now_us, pos, yaw, lim))
         return ACCEPTED
 
     def reposition(self, now_us: int, pos_ned_m, yaw_rad: float = math.nan, speed_m_s: float = 0.0) -> None:
