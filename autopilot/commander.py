@@ -211,8 +211,8 @@ class Commander:
 
     def braking_point(self) -> tuple[float, float, float]:
         """Where a hold started now brings the vehicle to rest (GF_PREDICT's test point): the body
-        reference braking within the hold's auto limits (MPC_ACC_HOR, MPC_JERK_AUTO, MPC_ACC_UP_MAX /
-        MPC_ACC_DOWN_MAX) from its velocity and the acceleration it has under way, as LOITER's hold
+        reference braking within `hold_limits` (MPC_ACC_HOR, MPC_JERK_AUTO, MPC_ACC_UP_MAX /
+        MPC_ACC_DOWN_MAX, raised to the flown setpoint's) from its velocity and the acceleration it has under way, as LOITER's hold
         point, plus one commander period of travel at that velocity (PX4's check-interval term: the
         next check may come one period late).
 

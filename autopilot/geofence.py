@@ -13,7 +13,7 @@ items, reposition and offboard position setpoints, end-effector targets, and is 
 the vehicle's actual position in every mode (including offboard attitude) by the commander, which
 then takes GF_ACTION (0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land). With GF_PREDICT
 the check uses the point where a hold started now would bring the vehicle to rest (the body
-reference braking within MPC_ACC_HOR and MPC_JERK_AUTO from its velocity and the acceleration under
+reference braking within `Commander.hold_limits` from its velocity and the acceleration under
 way, plus one commander period: `Commander.braking_point`), so the hold starts while the vehicle can
 still stop at the fence (PX4's "pre-emptive" triggering). A bare v^2 / (2 MPC_ACC_HOR) ignores the
 acceleration under way and the time the jerk limit needs to reverse it: POSCTL builds acceleration
