@@ -2,7 +2,8 @@
 flies to a new one at MPC_XY_CRUISE (or the speed given) and holds there.
 
 Entered while moving, the hold point is where the reference comes to rest braking within the
-auto limits (MPC_ACC_HOR, MPC_JERK_AUTO), as PX4's loiter "with braking", so it does not fly back
+auto limits (MPC_ACC_HOR, MPC_JERK_AUTO) raised to those of the setpoint it was flying
+(`Commander.hold_limits`), as PX4's loiter "with braking", so it does not fly back
 to where the mode was entered.
 """
 
