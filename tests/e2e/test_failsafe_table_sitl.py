@@ -469,6 +469,7 @@ def test_a_jammed_servo_then_rc_geofence_offboard_data_link_and_battery(free_ins
     stopped = np.hypot(*log.pos_ned_m[sel][-1, :2])
     print(f"geofence: hold at {np.hypot(*log.pos_ned_m[np.searchsorted(log.pos_t_s, fence), :2]):.2f} m from home, "
           f"stopped at {stopped:.2f} m (GF_MAX_HOR_DIST {LINK_PARAMS['GF_MAX_HOR_DIST']} m, GF_PREDICT 1)")
+    assert stopped < LINK_PARAMS["GF_MAX_HOR_DIST"] + 0.5  # the predicted hold stops at the fence (0.5 m margin)
     # RC loss in POSCTL (NAV_RCL_ACT 1): hold, COM_RC_LOSS_T after the last MANUAL_CONTROL
     rc = first("Manual control lost", u["rc_stop"], u["offboard_stop"])
     assert log.said("Failsafe (manual control loss): holding position", rc, rc + 0.1)
