@@ -12,8 +12,8 @@ both. Pinned together on one CPU (`--cpu N` on both, or `amv-sitl --cpu N`), a b
 hands the CPU straight to its peer (a same-CPU switch, a few microseconds) and the pair leaves
 every other CPU to the rest of the machine; spinning there is the worst choice, since the spinner
 holds the only CPU its peer could answer on. On separate CPUs a blocked process is woken from
-another CPU, which on a virtual machine costs a cross-CPU interrupt (here blocking on two CPUs ran at 0.4 of the spinning speed),
-so there spinning pays.
+another CPU, which on a virtual machine costs a cross-CPU interrupt (here blocking on two CPUs
+ran at 0.4 of the spinning speed), so there spinning pays.
 
 Policies (`--lockstep-wait` on amv-plant and amv-autopilot):
 - `auto` (the default): `block` when the process may run on one CPU only (pinned, by `--cpu` or
