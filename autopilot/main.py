@@ -126,7 +126,12 @@ class RxBudget:
     (bench/bench_flood.py: the flooded vehicle's CPU per simulated second grows with the share,
     the flood costs nothing beyond it). `--ground-rx-share` raises it where every frame must be
     handled (bench/bench_fuzz.py). A process-shell policy: the sans-IO links handle whatever they
-    are given."""
+    are given.
+
+    Reading is charged in this thread's CPU time (`charge`), not the wall clock: on a loaded
+    machine the process is preempted in the middle of a frame for whole scheduler slices (4-10 ms),
+    and one such slice charged as reading emptied the 10 ms bucket, leaving the link deaf for half a
+    wall second: ten seconds of vehicle time in lockstep, enough to time a mission upload out."""
 
     def __init__(self, share: float | None = None, burst_s: float | None = None):
         self.share = GROUND_RX_SHARE if share is None else share
@@ -148,6 +153,14 @@ class RxBudget:
 
     def spend(self, seconds: float) -> None:
         self.tokens_s -= seconds
+
+    def charge(self, handle, *args):
+        """Run `handle(*args)` and spend the CPU time it took (not the time it was preempted)."""
+        t0 = time.thread_time()
+        try:
+            return handle(*args)
+        finally:
+            self.spend(time.thread_time() - t0)
 
 
 class Recorder:
@@ -423,15 +436,13 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
             budget = budgets[id(link)]
             budget.refill()
             while budget.left():
-                t0 = time.perf_counter()
                 try:
-                    data, addr = sock.recvfrom(65536)
+                    data = budget.charge(sock.recv, 65536)
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:
                     break
-                vehicle.ground.receive(link, data, now_us)
-                budget.spend(time.perf_counter() - t0)
+                budget.charge(vehicle.ground.receive, link, data, now_us)
         signing.set_unix_time(time.time())
         for link, data in vehicle.ground.poll(now_us, silent, heartbeat).items():
             for lk, sock, remote in links:
