@@ -192,8 +192,15 @@ class Vehicle:
 
     def scale_failsafe_timeouts(self, speed_factor: float) -> None:
         """PX4's rcS: with PX4_SIM_SPEED_FACTOR the loss timeouts are multiplied by it, so they
-        keep their wall-clock length while the sensor clock runs faster."""
+        keep their wall-clock length while the sensor clock runs faster.
+
+        Beyond PX4: the mission transfer's retry and protocol timeouts (on the sensor clock, as
+        PX4's) are scaled too. Their peer is a ground station on the wall clock: at --lockstep-max
+        (about 20x) PX4's 0.5 s retry left a client 25 ms of wall time to answer each request, and a
+        Python client on a loaded machine, behind on the ~2800 msg/s API stream, had its uploads
+        abandoned ("Operation timeout", bench/bench_soak.py)."""
         if speed_factor > 1.0 and math.isfinite(speed_factor):
             for name in ("COM_DL_LOSS_T", "COM_OF_LOSS_T"):
                 d = self.params.get(name)
                 self.params.set(name, min(d * speed_factor, 300.0 if name == "COM_DL_LOSS_T" else 60.0))
+            self.missions.scale_timeouts(speed_factor)

@@ -30,6 +30,8 @@ EE_WAYPOINT = M.MAV_CMD_NAV_END_EFFECTOR_WAYPOINT
 WP = (0.0, 0.2, 0.0, math.nan)  # hold s, acceptance m, -, yaw
 
 
+UPLOAD_ATTEMPTS = 5
+
 def mission(lat_e7: int, lon_e7: int) -> list:
     """As MAVSDK uploads one: global frame, altitudes above home; offsets north in metres."""
     def north(m: float) -> int:
@@ -60,6 +62,7 @@ def main() -> None:
     a = ap.parse_args()
     rows: list[tuple[float, float, float]] = []
     loops = 0
+    upload_retries = 0
     t_wall0 = time.perf_counter()
     with Stack(a.instance, lockstep_max=True, autopilot_args=["--speed-factor", "30"]) as st:
         gs = st.ground()
@@ -78,8 +81,17 @@ def main() -> None:
             hb = gs.last.get("HEARTBEAT")
             armed = hb is not None and hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
             if not armed:
-                if gs.upload_mission(plan) != M.MAV_MISSION_ACCEPTED:
-                    raise SystemExit(f"mission refused: {gs.texts[-3:]}")
+                # At --lockstep-max the vehicle's mission retry timeout (0.5 s of its clock, 5 retries) is
+                # about 25 ms of wall time each; a pymavlink client behind on the API link's ~2800 msg/s (a loaded
+                # machine) answers late, and the vehicle abandons the upload with "Operation timeout",
+                # as PX4 does. Retried as a ground station would; counted and printed, not hidden.
+                for _attempt in range(UPLOAD_ATTEMPTS):
+                    if gs.upload_mission(plan) == M.MAV_MISSION_ACCEPTED:
+                        break
+                    upload_retries += 1
+                    gs.recv(0.5)
+                else:
+                    raise SystemExit(f"mission refused {UPLOAD_ATTEMPTS} times in a row: {gs.texts[-3:]}")
                 res = gs.command(M.MAV_CMD_MISSION_START, 0, 0)
                 if res == M.MAV_RESULT_ACCEPTED:
                     loops += 1
@@ -103,7 +115,8 @@ def main() -> None:
     minutes = [r[0] for r in rows]
     sp = slope_mb_per_h(minutes, [r[1] for r in rows])
     sa = slope_mb_per_h(minutes, [r[2] for r in rows])
-    print(f"{sim_min:.1f} simulated minutes in {wall / 60:.1f} wall minutes, {loops} mission loops; "
+    print(f"{sim_min:.1f} simulated minutes in {wall / 60:.1f} wall minutes, {loops} mission loops "
+          f"({upload_retries} uploads timed out by the vehicle and retried); "
           f"processes alive {alive}; tracebacks {tracebacks}")
     print(f"RSS slope (least squares after minute 5): plant {sp:+.2f} MB/h, autopilot {sa:+.2f} MB/h "
           f"(target < 5 MB/h): {'PASS' if max(sp, sa) < 5 and all(alive.values()) else 'FAIL'}")

@@ -204,6 +204,12 @@ class MissionServer:
 
     # -- public API ------------------------------------------------------------------------------
 
+    def scale_timeouts(self, factor: float) -> None:
+        """Stretch the retry and protocol timeouts (sensor time) by `factor`: a simulation whose
+        sensor clock runs `factor` times the wall clock keeps their wall-clock length."""
+        self.timeout_us = int(round(self.timeout_us * factor))
+        self.protocol_timeout_us = int(round(self.protocol_timeout_us * factor))
+
     def handle(self, msg, now_us: int) -> list:
         """Replies to one received message; [] if it is not a mission message or not addressed to us."""
         try:

@@ -306,6 +306,17 @@ def test_no_request_is_resent_before_the_timeout():
     assert _types(bench.advance(TIMEOUT_S * 0.2, gcs)) == ["MISSION_REQUEST_INT"]
 
 
+def test_scaled_timeouts_keep_their_wall_clock_length_on_a_faster_sensor_clock():
+    """A simulation at speed factor 20 (Vehicle.scale_failsafe_timeouts): the retry waits 20 x as
+    much sensor time, the abandoned upload 20 x later."""
+    bench = Bench()
+    bench.server.scale_timeouts(20.0)
+    gcs = bench.client()
+    gcs.count(2)
+    assert bench.advance(TIMEOUT_S * 0.9 * 20, gcs) == []
+    assert _types(bench.advance(TIMEOUT_S * 0.2 * 20, gcs)) == ["MISSION_REQUEST_INT"]
+
+
 def test_each_received_item_gives_the_next_one_a_fresh_set_of_retries():
     bench = Bench()
     gcs = bench.client()
