@@ -89,7 +89,7 @@ def rule_action(rule: Rule, params) -> int:
 class Failsafes:
     def __init__(self, commander):
         self.c = commander
-        self.active = False  # a failsafe acted since arming (SYS_STATUS: MAV_STATE_CRITICAL)
+        self.active = False  # a failsafe is in charge (HEARTBEAT MAV_STATE_CRITICAL, vehicle_status.failsafe)
         self.gcs_last_us: int | None = None
         self.gcs_lost = False
         self.manual_used_armed = False
@@ -129,9 +129,13 @@ class Failsafes:
 
     def mode_switched(self) -> None:
         """A mode was selected: by the user (or a mode of its own), not by a failsafe: a delayed
-        action is dropped (PX4 removes it when the user-intended mode changes)."""
+        action is dropped (PX4 removes it when the user-intended mode changes) and the user is in
+        charge again: PX4's vehicle_status.failsafe clears on a user takeover, so the heartbeat
+        goes back from MAV_STATE_CRITICAL to ACTIVE (it stayed CRITICAL until disarming, so a GCS
+        showed the manual_control example's whole POSCTL flight as a failsafe)."""
         if not self._acting:
             self.pending = None
+            self.active = False
 
     # -- the periodic part -------------------------------------------------------------------
     def update(self, now_us: int) -> None:

@@ -102,3 +102,29 @@ def test_a_mode_selected_during_the_failsafe_delay_cancels_the_delayed_return(fl
     sim.fly(5.0)
     assert sim.nav == "LOITER" and sim.armed
     assert not any("return" in t for t in sim.texts(mark))
+
+
+def test_the_heartbeat_is_critical_while_a_failsafe_acts_and_active_again_once_the_user_takes_over(flying_sim):
+    # Given a hovering vehicle with NAV_DLL_ACT = 2 whose GCS heartbeats stopped COM_DL_LOSS_T ago
+    sim = flying_sim
+    sim.param_set("NAV_DLL_ACT", 2, M.MAV_PARAM_TYPE_INT32)
+    sim.param_set("COM_DL_LOSS_T", 5.0)
+    hb = GcsHeartbeats(sim)
+    sim.fly(1.0, hook=hb)
+    before = sim.mark()
+    sim.fly(1.1)
+    assert sim.heartbeat(before).system_status == M.MAV_STATE_ACTIVE
+    mark = sim.mark()
+    assert sim.fly(6.0, until=lambda: "Failsafe activated: entering Hold for 5 seconds" in sim.texts(mark))
+    # Then while the failsafe holds, the heartbeat says CRITICAL (PX4: vehicle_status.failsafe)
+    during = sim.mark()
+    sim.fly(1.1)
+    assert sim.heartbeat(during).system_status == M.MAV_STATE_CRITICAL
+    # When the user selects Hold (a takeover: the delayed return is dropped)
+    assert sim.set_mode(4, 3).result == M.MAV_RESULT_ACCEPTED
+    after = sim.mark()
+    sim.fly(1.1)
+    # Then the user is in charge again: ACTIVE, as PX4 clears the failsafe flag on a user takeover
+    # (it stayed CRITICAL until disarming, so a GCS showed the rest of the flight as a failsafe)
+    assert sim.heartbeat(after).system_status == M.MAV_STATE_ACTIVE
+    assert sim.nav == "LOITER" and sim.armed
