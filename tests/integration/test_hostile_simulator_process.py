@@ -30,47 +30,88 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 class HostileSimulator(threading.Thread):
-    """The plant's HIL_SENSOR / HIL_GPS / ODOMETRY frames, xacc NaN in every HIL_SENSOR, paced at
-    about real time; the autopilot's replies are read and dropped (no physics needed on the ground)."""
+    """The plant's own HIL frames (HIL_SENSOR / HIL_GPS / ODOMETRY) from the real MuJoCo model, every
+    HIL_SENSOR's x acceleration NaN from `bad_from_s` of sensor time on.
 
-    def __init__(self, port: int):
+    `lockstep=False` (on the ground): paced at about real time, the autopilot's replies read and
+    dropped (no physics needed). `lockstep=True` (in flight): each sample waits for its reply and the
+    autopilot's commands are applied before the plant steps, as the real plant does."""
+
+    def __init__(self, port: int, keyframe: str = "ground", bad_from_s: float = 0.0, lockstep: bool = False):
         super().__init__(daemon=True)
         from sitl.hil import PlantLink
         from sitl.plant import Plant
 
         self.plant = Plant("realistic", seed=0)
-        self.plant.reset("ground")
+        self.plant.reset(keyframe)
         self.hil = PlantLink(self.plant.servo_torque_max_nm, self.plant.step_us)
         self.server = socket.create_server(("127.0.0.1", port))
         self.server.settimeout(30.0)
+        self.bad_from_us = int(bad_from_s * 1e6)
+        self.lockstep = lockstep
         self.stopped = threading.Event()
         self.sent = 0
+        self.armed_at_bad = None  # lockstep: the autopilot's armed flag in its reply to the first bad sample
+        self.armed_last = None
+        self.min_z_m = 0.0  # highest point reached (NED z, negative up)
 
     def run(self) -> None:
         conn, _ = self.server.accept()
-        conn.setblocking(False)
+        if self.lockstep:
+            conn.settimeout(5.0)
+        else:
+            conn.setblocking(False)
         parser, codec = Codec(1, 200), Codec(1, 200)
+        self.rotor, self.tau = tuple(self.plant.data.ctrl[:4]), tuple(self.plant.data.ctrl[4:6])
         try:
             while not self.stopped.is_set():
                 s = self.plant.sample()
-                data = b""
-                for m in parser.parse(self.hil.sample_bytes(s), final=True):
-                    if m.get_type() == "HIL_SENSOR":
-                        m.xacc = math.nan
-                    data += codec.pack(m)
+                data = self.hil.sample_bytes(s)
+                bad = s.time_us >= self.bad_from_us
+                if bad:
+                    out = b""
+                    for m in parser.parse(data, final=True):
+                        if m.get_type() == "HIL_SENSOR":
+                            m.xacc = math.nan
+                        out += codec.pack(m)
+                    data = out
                 conn.sendall(data)
                 self.sent += 1
+                if self.lockstep:
+                    if not self._await_reply(conn, bad):
+                        return
+                    self.plant.apply(self.rotor, self.tau)
+                else:
+                    try:
+                        conn.recv(65536)
+                    except BlockingIOError:
+                        pass
+                    time.sleep(0.002)
+                self.min_z_m = min(self.min_z_m, s.truth.pos_ned_m[2])
                 self.plant.advance()
-                try:
-                    conn.recv(65536)
-                except BlockingIOError:
-                    pass
-                time.sleep(0.002)
         except OSError:
             pass
         finally:
             conn.close()
             self.server.close()
+
+    def _await_reply(self, conn, bad: bool) -> bool:
+        """Lockstep: read until the reply to the last sample; keeps its commands (False: disconnected)."""
+        answered = False
+        while not answered:
+            chunk = conn.recv(65536)
+            if not chunk:
+                return False
+            for cmd in self.hil.receive(chunk):
+                self.rotor, self.tau = cmd.rotor_cmd, cmd.joint_tau_nm
+                answered = answered or cmd.time_usec == self.hil.last_sample_time_usec
+                self.armed_last = cmd.armed
+                if bad and self.armed_at_bad is None:
+                    self.armed_at_bad = cmd.armed
+            acks = self.hil.take_outbox()
+            if acks:
+                conn.sendall(acks)
+        return True
 
 
 def test_the_autopilot_process_refuses_to_arm_on_nan_accelerometer_data_and_stays_up(tmp_path):
@@ -121,74 +162,12 @@ def test_the_autopilot_process_refuses_to_arm_on_nan_accelerometer_data_and_stay
 # -- the same in flight: the process flying in lockstep with a fake simulator ----------------------
 
 
-class LockstepHostileSimulator(threading.Thread):
-    """A lockstep plant (the real MuJoCo model, the autopilot's commands applied every step) that
-    sends every HIL_SENSOR's x acceleration as NaN from `bad_from_s` of sensor time on."""
-
-    def __init__(self, port: int, bad_from_s: float):
-        super().__init__(daemon=True)
-        from sitl.hil import PlantLink
-        from sitl.plant import Plant
-
-        self.plant = Plant("realistic", seed=0)
-        self.plant.reset("hover")
-        self.hil = PlantLink(self.plant.servo_torque_max_nm, self.plant.step_us)
-        self.server = socket.create_server(("127.0.0.1", port))
-        self.server.settimeout(30.0)
-        self.bad_from_us = int(bad_from_s * 1e6)
-        self.stopped = threading.Event()
-        self.armed_at_bad = None  # the autopilot's armed flag in its reply to the first bad sample
-        self.armed_last = None
-        self.min_z_m = 0.0  # highest point reached (NED z, negative up)
-
-    def run(self) -> None:
-        conn, _ = self.server.accept()
-        conn.settimeout(5.0)
-        parser, codec = Codec(1, 200), Codec(1, 200)
-        rotor, tau = tuple(self.plant.data.ctrl[:4]), tuple(self.plant.data.ctrl[4:6])
-        try:
-            while not self.stopped.is_set():
-                s = self.plant.sample()
-                data = self.hil.sample_bytes(s)
-                bad = s.time_us >= self.bad_from_us
-                if bad:
-                    out = b""
-                    for m in parser.parse(data, final=True):
-                        if m.get_type() == "HIL_SENSOR":
-                            m.xacc = math.nan
-                        out += codec.pack(m)
-                    data = out
-                conn.sendall(data)
-                answered = False
-                while not answered:  # lockstep: the reply to this sample before the next step
-                    chunk = conn.recv(65536)
-                    if not chunk:
-                        return
-                    for cmd in self.hil.receive(chunk):
-                        rotor, tau = cmd.rotor_cmd, cmd.joint_tau_nm
-                        answered = answered or cmd.time_usec == self.hil.last_sample_time_usec
-                        self.armed_last = cmd.armed
-                        if bad and self.armed_at_bad is None:
-                            self.armed_at_bad = cmd.armed
-                    acks = self.hil.take_outbox()
-                    if acks:
-                        conn.sendall(acks)
-                self.min_z_m = min(self.min_z_m, s.truth.pos_ned_m[2])
-                self.plant.apply(rotor, tau)
-                self.plant.advance()
-        except OSError:
-            pass
-        finally:
-            conn.close()
-            self.server.close()
-
-
 def test_nan_accelerometer_data_in_flight_terminates_the_process_s_flight_and_it_stays_up(tmp_path):
     """The README's "the same in flight" row against the real process: armed and hovering from the
     tuned_estimated scenario, then every accelerometer sample NaN: "Attitude invalid: IMU: bad data
     (accel not finite)", the failsafe terminates (the replies' armed flag drops), the process stays up."""
     instance = free_instance()
-    sim = LockstepHostileSimulator(4560 + instance, bad_from_s=4.0)
+    sim = HostileSimulator(4560 + instance, keyframe="hover", bad_from_s=4.0, lockstep=True)
     sim.start()
     register_with_mavutil()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + instance}", dialect="aerial_manipulation",
