@@ -67,13 +67,20 @@ def usable_cpus() -> set[int]:
         return set(range(os.cpu_count() or 1))
 
 
-def pin_to_cpu(cpu: int | None) -> None:
-    """`--cpu N`: run this process on CPU N only (a one-line UserError if it cannot)."""
+def check_cpu(cpu: int | None) -> None:
+    """`--cpu N` names a CPU this process may use (a one-line UserError if not); None passes."""
     if cpu is None:
         return
     allowed = usable_cpus()
     if cpu not in allowed:
         fail(f"--cpu {cpu}: not a CPU this process may use (usable: {', '.join(map(str, sorted(allowed)))})")
+
+
+def pin_to_cpu(cpu: int | None) -> None:
+    """`--cpu N`: run this process on CPU N only (a one-line UserError if it cannot)."""
+    check_cpu(cpu)
+    if cpu is None:
+        return
     try:
         os.sched_setaffinity(0, {cpu})
     except (AttributeError, OSError) as e:

@@ -43,7 +43,7 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from clitools import fail, run_app, usable_cpus
+from clitools import check_cpu, fail, run_app
 from mavlink_dialect.lockstep import WAIT_POLICIES
 
 SIM_BASE_PORT = 4560
@@ -159,8 +159,7 @@ def main_command(
         fail(f"--instance must be 0..9, got {instance}")
     if lockstep_wait not in WAIT_POLICIES:
         fail(f"unknown --lockstep-wait {lockstep_wait!r} (choose from {', '.join(WAIT_POLICIES)})")
-    if cpu is not None and cpu not in usable_cpus():
-        fail(f"--cpu {cpu}: not a CPU this process may use (usable: {', '.join(map(str, sorted(usable_cpus())))})")
+    check_cpu(cpu)  # before anything starts; the plant and the autopilot pin themselves
     if not lockstep_max and not (math.isfinite(speed_factor) and speed_factor > 0):
         fail(f"--speed-factor must be positive, got {speed_factor}")
     if duration is not None and not (math.isfinite(duration) and duration > 0):
