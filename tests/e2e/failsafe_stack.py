@@ -150,6 +150,7 @@ class Stack:
     payload_kg: float = 0.0
     params: dict[str, float] = field(default_factory=dict)
     procs: list[subprocess.Popen] = field(default_factory=list)
+    wall0: float = field(default_factory=time.perf_counter)  # when the stack was made (its flight's wall time)
 
     def start(self) -> Gcs:
         scenario = self.work / "scenario.toml"

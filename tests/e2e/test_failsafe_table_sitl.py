@@ -22,6 +22,7 @@ checked in its own time window:
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -40,6 +41,17 @@ def flight(free_instance, tmp_path, **kw) -> Stack:
     st = Stack(free_instance(), tmp_path, **kw)
     st.start()
     return st
+
+
+@contextmanager
+def flown(st: Stack, record_flight_time, name: str):
+    """The body of a flight: the stack stopped however it ends; its wall time (from the stack's
+    making) recorded when the body passes."""
+    try:
+        yield
+    finally:
+        st.stop()
+    record_flight_time(name, time.perf_counter() - st.wall0, st.instance)
 
 
 def airborne_s(truth) -> float:
@@ -81,20 +93,16 @@ END_AT_S = 38.0
 
 
 def test_faults_the_vehicle_rides_through_one_after_the_other(free_instance, record_flight_time, tmp_path):
-    wall0 = time.perf_counter()
     st = flight(free_instance, tmp_path, faults=[dict(f, when=AIRBORNE) for _, f, *_ in RIDE_THROUGH],
                 payload_kg=0.1, params={"SYS_FAILURE_EN": 1})
     g = st.gcs
-    try:
+    with flown(st, record_flight_time, "failsafe table: ride-through"):
         hover_s = g.arm_and_take_off()
         g.fly_until(hover_s + STANDBY_OFF_AT_S)
         for unit in (M.FAILURE_UNIT_SENSOR_BARO, M.FAILURE_UNIT_SENSOR_MAG, M.FAILURE_UNIT_SENSOR_GPS):
             g.inject(unit, INJECT_OFF)
         g.fly_until(hover_s + END_AT_S)
         assert g.armed and st.alive()
-    finally:
-        st.stop()
-    record_flight_time("failsafe table: ride-through", time.perf_counter() - wall0, st.instance)
     (path,) = st.ulogs()
     log, truth = FlightLog(path), st.truth()
     air = airborne_s(truth)
@@ -136,19 +144,15 @@ SERVO_LIMP_AT_S, ROTOR_LOSS_AT_S = 3.0, 8.0
 
 
 def test_a_limp_servo_warns_and_holds_then_a_lost_rotor_stops_the_motors(free_instance, record_flight_time, tmp_path):
-    wall0 = time.perf_counter()
     faults = [{"kind": "servo_failure", "time_s": SERVO_LIMP_AT_S, "joint": 2, "mode": "limp", "when": AIRBORNE},
               {"kind": "rotor_loss", "time_s": ROTOR_LOSS_AT_S, "rotor": 2, "when": AIRBORNE}]
     st = flight(free_instance, tmp_path, faults=faults)
     g = st.gcs
-    try:
+    with flown(st, record_flight_time, "failsafe table: servos, rotor"):
         g.arm_and_take_off()
         g.until(lambda: not g.armed, 40, "the disarm after the rotor loss")
         g.fly_until(g.now_s + 1.0)
         assert st.alive()
-    finally:
-        st.stop()
-    record_flight_time("failsafe table: servos, rotor", time.perf_counter() - wall0, st.instance)
     (path,) = st.ulogs()
     log, truth = FlightLog(path), st.truth()
     air = airborne_s(truth)
@@ -179,11 +183,10 @@ REFLIGHT_HOVER_S = 3.0
 
 def test_no_position_source_descends_lands_and_ground_failures_refuse_arming(free_instance, record_flight_time,
                                                                             tmp_path):
-    wall0 = time.perf_counter()
     st = flight(free_instance, tmp_path, params={"SYS_FAILURE_EN": 1})
     g = st.gcs
     ack = {}
-    try:
+    with flown(st, record_flight_time, "failsafe table: no position"):
         # no position source in flight: navigation failure, Descend (height only), lands, disarms
         hover_s = g.arm_and_take_off()
         g.fly_until(hover_s + 1.0)
@@ -215,9 +218,6 @@ def test_no_position_source_descends_lands_and_ground_failures_refuse_arming(fre
         g.fly_until(g.now_s + REFLIGHT_HOVER_S)
         reflight_end = g.now_s
         assert g.armed and st.alive()
-    finally:
-        st.stop()
-    record_flight_time("failsafe table: no position", time.perf_counter() - wall0, st.instance)
     path, path2 = st.ulogs()  # the landing without a position, the re-flight
     log, truth = FlightLog(path), st.truth()
     # Descend after EST_NOAID_TOUT, then landed and disarmed, level all the way, where it was
@@ -253,10 +253,9 @@ def test_no_position_source_descends_lands_and_ground_failures_refuse_arming(fre
 
 
 def test_a_lost_imu_in_flight_terminates(free_instance, record_flight_time, tmp_path):
-    wall0 = time.perf_counter()
     st = flight(free_instance, tmp_path, params={"SYS_FAILURE_EN": 1})
     g = st.gcs
-    try:
+    with flown(st, record_flight_time, "failsafe table: no IMU"):
         hover_s = g.arm_and_take_off()
         g.fly_until(hover_s + 1.0)
         lost_at = g.now_s
@@ -264,9 +263,6 @@ def test_a_lost_imu_in_flight_terminates(free_instance, record_flight_time, tmp_
         g.until(lambda: not g.armed, 10, "the termination")
         g.fly_until(g.now_s + 1.0)
         assert st.alive()
-    finally:
-        st.stop()
-    record_flight_time("failsafe table: no IMU", time.perf_counter() - wall0, st.instance)
     (path,) = st.ulogs()
     log = FlightLog(path)
     off = clock_offset_s(st, log)
@@ -287,10 +283,9 @@ WRONG_AT_S, VIO_OK_AT_S, GARBAGE_AT_S, ALL_OFF_AT_S = 1.0, 4.0, 7.0, 12.0  # aft
 
 def test_motion_capture_wrong_then_garbage_then_no_position_and_no_height(free_instance, record_flight_time,
                                                                          tmp_path):
-    wall0 = time.perf_counter()
     st = flight(free_instance, tmp_path, params={"SYS_FAILURE_EN": 1})
     g = st.gcs
-    try:
+    with flown(st, record_flight_time, "failsafe table: mocap, no height"):
         hover_s = g.arm_and_take_off()
         for at_s, unit, kind in ((WRONG_AT_S, VIO, M.FAILURE_TYPE_WRONG), (VIO_OK_AT_S, VIO, INJECT_OK),
                                  (GARBAGE_AT_S, VIO, M.FAILURE_TYPE_GARBAGE)):
@@ -302,9 +297,6 @@ def test_motion_capture_wrong_then_garbage_then_no_position_and_no_height(free_i
         g.until(lambda: not g.armed, 60, "the open-loop landing and disarm")
         g.fly_until(g.now_s + 0.5)
         assert st.alive()
-    finally:
-        st.stop()
-    record_flight_time("failsafe table: mocap, no height", time.perf_counter() - wall0, st.instance)
     (path,) = st.ulogs()
     log, truth = FlightLog(path), st.truth()
     off = clock_offset_s(st, log)
@@ -371,12 +363,11 @@ def manual(g, pitch: int):
 
 def test_a_jammed_servo_then_rc_geofence_offboard_data_link_and_battery(free_instance, record_flight_time,
                                                                          tmp_path):
-    wall0 = time.perf_counter()
     st = flight(free_instance, tmp_path, params=LINK_PARAMS,
                 faults=[{"kind": "servo_failure", "time_s": JAM_AT_S, "joint": 1, "mode": "locked", "when": AIRBORNE}])
     g = st.gcs
     at = {}  # vehicle (ground-station) time of each step
-    try:
+    with flown(st, record_flight_time, "failsafe table: servo, links, battery"):
         hover_s = g.arm_and_take_off()
         # the loss timeouts in simulated seconds (the process scaled them by its --speed-factor at start)
         g.param_set("COM_DL_LOSS_T", DL_LOSS_S)
@@ -435,9 +426,6 @@ def test_a_jammed_servo_then_rc_geofence_offboard_data_link_and_battery(free_ins
         arm_texts = [x for _, x in g.texts[mark:]]
         at["end"] = g.now_s
         assert st.alive()
-    finally:
-        st.stop()
-    record_flight_time("failsafe table: servo, links, battery", time.perf_counter() - wall0, st.instance)
     (path,) = st.ulogs()
     log, truth = FlightLog(path), st.truth()
     off = clock_offset_s(st, log)
