@@ -55,13 +55,9 @@ def test_the_topics_have_px4s_fields():
         assert set(want) <= have, (topic, set(want) - have)
 
 
-@pytest.fixture(scope="module")
-def flight_log(tmp_path_factory, sim_factory):
-    """An in-process vehicle (as the autopilot process) armed, taken off and hovering 3 s, logged."""
-    d = tmp_path_factory.mktemp("ulog")
-    sim = sim_factory("ground")
-    log = FlightLogger(d, sim.core, sim.params, lambda: sim.commander.nav, vehicle=sim.vehicle,
-                       simulator=lambda: "SITL_MUJOCO_PELICAN_ARM")
+def logged(sim, log):
+    """Wire a FlightLogger to an in-process vehicle as the autopilot process does: every STATUSTEXT
+    it sends, and every core step after it ran."""
     sim.ground.on_statustext = log.message
     step = sim.core.step
 
@@ -71,6 +67,16 @@ def flight_log(tmp_path_factory, sim_factory):
         return out
 
     sim.core.step = logged_step
+    return log
+
+
+@pytest.fixture(scope="module")
+def flight_log(tmp_path_factory, sim_factory):
+    """An in-process vehicle (as the autopilot process) armed, taken off and hovering 3 s, logged."""
+    d = tmp_path_factory.mktemp("ulog")
+    sim = sim_factory("ground")
+    log = logged(sim, FlightLogger(d, sim.core, sim.params, lambda: sim.commander.nav, vehicle=sim.vehicle,
+                                   simulator=lambda: "SITL_MUJOCO_PELICAN_ARM"))
     sim.fly(0.5)
     sim.takeoff()
     sim.fly(3.0)
@@ -137,16 +143,7 @@ def test_the_log_ends_after_the_disarm_with_the_text_that_explains_it(tmp_path, 
     from mavlink_dialect import mavlink as M
 
     sim = sim_factory("ground")
-    log = FlightLogger(tmp_path, sim.core, sim.params, lambda: sim.commander.nav, vehicle=sim.vehicle)
-    sim.ground.on_statustext = log.message
-    step = sim.core.step
-
-    def logged_step(t):
-        out = step(t)
-        log.after_step(t, out)
-        return out
-
-    sim.core.step = logged_step
+    log = logged(sim, FlightLogger(tmp_path, sim.core, sim.params, lambda: sim.commander.nav, vehicle=sim.vehicle))
     sim.fly(0.5)
     assert sim.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
     sim.fly(0.5)
