@@ -81,10 +81,10 @@ def main() -> None:
             hb = gs.last.get("HEARTBEAT")
             armed = hb is not None and hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
             if not armed:
-                # At --lockstep-max the vehicle's mission retry timeout (0.5 s of its clock, 5 retries) is
-                # about 25 ms of wall time each; a pymavlink client behind on the API link's ~2800 msg/s (a loaded
-                # machine) answers late, and the vehicle abandons the upload with "Operation timeout",
-                # as PX4 does. Retried as a ground station would; counted and printed, not hidden.
+                # A client behind on the API link's ~2800 msg/s (a loaded machine) can answer a mission
+                # request after the vehicle's retries ran out: it abandons the upload ("Operation timeout"),
+                # as PX4 does. Its timeouts follow --speed-factor (30 here, Vehicle.scale_failsafe_timeouts),
+                # so that is rare; retried as a ground station would, counted and printed, not hidden.
                 for _attempt in range(UPLOAD_ATTEMPTS):
                     if gs.upload_mission(plan) == M.MAV_MISSION_ACCEPTED:
                         break
