@@ -4,6 +4,7 @@ the other core; and a real-time run with the autopilot's loop periods.
 
     python bench/bench_sitl.py [--duration S] [--repeat N] [--scenarios paper,tuned_estimated]
                                [--policies one-cpu,adaptive,spin,block] [--no-hog] [--realtime S] [--instance I]
+                               [--floor-steps N]
 
 Paths: `adaptive`, `spin`, `block` are the two processes free to run on any CPU with that
 `--lockstep-wait` (`adaptive` is what `auto`, the default, picks there); `one-cpu` is both run with
@@ -14,6 +15,11 @@ ratio compares runs seconds apart; the table gives the median ratio and its spre
 over the repetitions. Lockstep real-time factor is the plant's in-flight figure (simulated over
 wall time from the first actuator reply, so process start-up is not counted). The hog variant
 starts a busy loop pinned to the last CPU before the repetition and stops it after.
+
+The link floor (`bench/_linkfloor.py`) is measured in the same repetitions: one step's exchange
+with no physics and no control on either side, quiet with the two halves spinning on two CPUs,
+under the hog blocking on the one free CPU. Lockstep / in-process can never exceed
+in-process step / (in-process step + floor): the table prints that ceiling beside the targets.
 """
 
 from __future__ import annotations
@@ -31,6 +37,9 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import _linkfloor  # noqa: E402
 from sim.runner import run  # noqa: E402
 from sim.scenario import load_scenario  # noqa: E402
 
@@ -110,6 +119,7 @@ def main() -> None:
     ap.add_argument("--realtime", type=float, default=0.0, help="seconds of a real-time run (0: skip)")
     ap.add_argument("--instance", type=int, default=7)
     ap.add_argument("--spin-us", type=float, default=2500.0, help="autopilot link spin in the real-time run")
+    ap.add_argument("--floor-steps", type=int, default=20000, help="steps of each link-floor measurement (0: skip)")
     a = ap.parse_args()
     scenarios = a.scenarios.split(",")
     policies = a.policies.split(",")
@@ -117,6 +127,8 @@ def main() -> None:
     hog_cpu = max(os.sched_getaffinity(0))
     rtf: dict[tuple, list[float]] = {}
     ratio: dict[tuple, list[float]] = {}
+    floor: dict[tuple, list[float]] = {}  # (load, mode) -> us per step
+    cpu0 = min(os.sched_getaffinity(0))
     for rep in range(a.repeat):
         for load in loads:
             for scen in scenarios:
@@ -124,6 +136,11 @@ def main() -> None:
                 if ctx:
                     ctx.__enter__()
                 try:
+                    if scen == scenarios[0] and a.floor_steps > 0:
+                        for mode in ("bytes", "codec"):
+                            us = (_linkfloor.measure(mode, a.floor_steps, "block", (cpu0, cpu0)) if load == "hog"
+                                  else _linkfloor.measure(mode, a.floor_steps, "spin", (cpu0, hog_cpu)))
+                            floor.setdefault((load, mode), []).append(us)
                     ip = in_process_rtf(scen, a.duration)
                     rtf.setdefault((load, scen, "in-process"), []).append(ip)
                     for pol in policies:
@@ -144,6 +161,16 @@ def main() -> None:
                 r = spread(ratio[(load, scen, path)]) if path != "in-process" else ""
                 print(f"{load:6s} {scen:16s} {path:12s} {statistics.median(vals):9.1f} "
                       f"({min(vals):6.1f}..{max(vals):6.1f}) {r:>30s}")
+    if floor:
+        scen = scenarios[0]
+        print(f"link floor per step (no physics, no control; quiet: spin on CPUs {cpu0}+{hog_cpu}, "
+              f"hog: block on CPU {cpu0}) and the ceiling it sets for lockstep / in-process ({scen}):")
+        for load in loads:
+            step_us = _linkfloor.SENSOR_STEP_US / statistics.median(rtf[(load, scen, "in-process")])  # wall us
+            for mode in ("bytes", "codec"):
+                us = statistics.median(floor[(load, mode)])
+                print(f"  {load:6s} {mode:6s} floor {spread(floor[(load, mode)])} us; in-process step "
+                      f"{step_us:5.1f} us; ceiling {step_us / (step_us + us):.3f}")
     for scen in scenarios:
         for load, target in (("quiet", 0.6), ("hog", 0.3)):
             for pol in policies:
