@@ -200,7 +200,8 @@ class Vehicle:
         Python client on a loaded machine, behind on the ~2800 msg/s API stream, had its uploads
         abandoned ("Operation timeout", bench/bench_soak.py)."""
         if speed_factor > 1.0 and math.isfinite(speed_factor):
-            for name in ("COM_DL_LOSS_T", "COM_OF_LOSS_T"):
-                d = self.params.get(name)
-                self.params.set(name, min(d * speed_factor, 300.0 if name == "COM_DL_LOSS_T" else 60.0))
+            # each capped at its parameter maximum; a MANUAL_CONTROL stream from a joystick or a
+            # MAVSDK script comes at wall-clock rates like the heartbeats
+            for name, top in (("COM_DL_LOSS_T", 300.0), ("COM_OF_LOSS_T", 60.0), ("COM_RC_LOSS_T", 35.0)):
+                self.params.set(name, min(self.params.get(name) * speed_factor, top))
             self.missions.scale_timeouts(speed_factor)

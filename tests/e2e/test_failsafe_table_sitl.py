@@ -353,7 +353,7 @@ LINK_PARAMS = {"NAV_RCL_ACT": 1, "NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 5.0, "COM_FA
                "SIM_BAT_MIN_PCT": 0.0, "GF_MAX_HOR_DIST": 1.5, "GF_ACTION": 2, "GF_PREDICT": 1}
 POSCTL, OFFBOARD, LOITER = (3, 0), (6, 0), (4, 3)  # PX4's custom main / sub modes
 POSITION_MASK = 0b0000_1111_1111_1000  # SET_POSITION_TARGET_LOCAL_NED: position only
-DL_LOSS_S, OF_LOSS_S = 5.0, 2.0  # COM_DL_LOSS_T (its minimum), COM_OF_LOSS_T
+DL_LOSS_S, OF_LOSS_S, RC_LOSS_S = 5.0, 2.0, 0.5  # COM_DL_LOSS_T (its minimum), COM_OF_LOSS_T, COM_RC_LOSS_T (default)
 
 
 def manual(g, pitch: int):
@@ -372,6 +372,7 @@ def test_a_jammed_servo_then_rc_geofence_offboard_data_link_and_battery(free_ins
         # the loss timeouts in simulated seconds (the process scaled them by its --speed-factor at start)
         g.param_set("COM_DL_LOSS_T", DL_LOSS_S)
         g.param_set("COM_OF_LOSS_T", OF_LOSS_S)
+        g.param_set("COM_RC_LOSS_T", RC_LOSS_S)  # this ground station streams its sticks on the vehicle's clock
         g.fly_until(hover_s + 1.0)
         at["actuator"] = g.now_s  # joint 1 commanded: its jammed servo does not follow
         assert g.command(M.MAV_CMD_DO_SET_ACTUATOR, 0.5, float("nan"), 0, 0, 0, 0, 0) == M.MAV_RESULT_ACCEPTED
@@ -472,7 +473,7 @@ def test_a_jammed_servo_then_rc_geofence_offboard_data_link_and_battery(free_ins
     ret = first("Failsafe (data link loss): returning", dl)
     assert first("Data link regained", ret) < u["battery"] and nav_at(ret + 0.1) == NAV["RTL"]
     print(f"losses: RC {rc - u['rc_stop']:.2f} s, offboard {ob - u['offboard_stop']:.2f} s, data link "
-          f"{dl - u['dl_stop']:.2f} s after the stream stopped (COM_RC_LOSS_T 0.5, COM_OF_LOSS_T {OF_LOSS_S}, "
+          f"{dl - u['dl_stop']:.2f} s after the stream stopped (COM_RC_LOSS_T {RC_LOSS_S}, COM_OF_LOSS_T {OF_LOSS_S}, "
           f"COM_DL_LOSS_T {DL_LOSS_S}); the return {ret - dl:.2f} s after the loss")
     assert OF_LOSS_S - 0.5 < ob - u["offboard_stop"] < OF_LOSS_S + 1.0
     assert DL_LOSS_S - 1.5 < dl - u["dl_stop"] < DL_LOSS_S + 1.5 and 0.9 < ret - dl < 1.2

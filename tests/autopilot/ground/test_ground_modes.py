@@ -193,3 +193,22 @@ def test_rc_loss_is_exempt_in_hold_with_com_rcl_except(make_sim):
     texts = sim.texts(mark)
     assert "Manual control lost" in texts and not any("Failsafe" in t for t in texts)
     assert sim.nav == "LOITER"
+
+
+def test_rc_loss_timeout_follows_the_speed_factor_as_px4_rcs_scales_it(make_sim):
+    # Given a simulation at speed factor 20 (PX4's rcS: COM_RC_LOSS_T = factor x 0.5 s), sticks used
+    sim = make_sim("ground", overrides={"COM_RCL_EXCEPT": 2})
+    sim.vehicle.scale_failsafe_timeouts(20.0)
+    assert sim.params["COM_RC_LOSS_T"] == 10.0
+    sim.fly(0.5)
+    sim.send(M.MAVLink_manual_control_message(1, 0, 0, 500, 0, 0))
+    sim.takeoff()
+    for _ in range(5):
+        sim.send(M.MAVLink_manual_control_message(1, 0, 0, 500, 0, 0))
+        sim.fly(0.1)
+    mark = sim.mark()
+    # When the sticks stop: 0.5 s of wall time is 10 s of sensor time
+    sim.fly(9.0)
+    assert "Manual control lost" not in sim.texts(mark)
+    sim.fly(1.5)
+    assert "Manual control lost" in sim.texts(mark)
