@@ -11,7 +11,8 @@ commander owns one object per mode and `switch`es between them. ACRO is refused:
 flies it (body rates, no attitude limit) it would leave MPC_TILTMAX_AIR, which no setpoint may.
 
 Every cycle (at most every 20 ms): the active mode's update, the land detector (any mode, as
-PX4's), the auto-disarm COM_DISARM_LAND after landing, and the failsafes (autopilot.failsafe:
+PX4's), the auto-disarm (COM_DISARM_LAND after a landing, COM_DISARM_PRFLT after an arming with no
+takeoff, each with PX4's "Disarmed by ..." text), and the failsafes (autopilot.failsafe:
 failure detector, geofence, data-link, RC and offboard loss, in PX4's priority).
 """
 
@@ -86,6 +87,7 @@ class Commander:
         self.failsafes = Failsafes(self)
         self.cruise_m_s = 0.0  # DO_CHANGE_SPEED for the active mode (0: MPC_XY_CRUISE), as PX4's navigator
         self._landed_since: int | None = None
+        self._armed_at_us: int | None = None  # None once the vehicle has left the ground since arming
         self._now_us = 0
         self._last_update_us: int | None = None
         # PX4's HealthAndArmingChecks (autopilot.health_checks); the vehicle gives it the failure
@@ -258,6 +260,7 @@ class Commander:
             self.core.set_idle(False)
             self.landed = False
             self._landed_since = None
+            self._armed_at_us = None
             self.land_detector.reset()
 
     # -- inputs ------------------------------------------------------------------------------
@@ -290,6 +293,7 @@ class Commander:
         if self.nav == "OFFBOARD" and not self.modes["OFFBOARD"].fresh(now_us):
             return Result(R.MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: no offboard signal")
         self.core.arm()
+        self._armed_at_us = now_us if self.landed else None
         self.home = self.pos()
         self.failsafes.armed(self.manual_fresh(now_us))
         # Stow the arm (q = 0 by default: links forward) before any EE task. A drooped arm puts
@@ -519,14 +523,19 @@ class Commander:
         self.say(R.MAV_SEVERITY_INFO, "Landing detected")
 
     def _auto_disarm(self, now_us: int) -> None:
-        t = self.params["COM_DISARM_LAND"]
-        if t < 0 or self._landed_since is None:
+        """PX4's commander: armed on the ground and never off it since arming, COM_DISARM_PRFLT after
+        the arming; once it has flown, COM_DISARM_LAND after the landing. A value <= 0 disables it
+        (PX4 documents -1 as off; its check is `> 0`)."""
+        if self._armed_at_us is not None:
+            t, since, reason = self.params["COM_DISARM_PRFLT"], self._armed_at_us, "auto preflight disarming"
+        else:
+            t, since, reason = self.params["COM_DISARM_LAND"], self._landed_since, "landing"
+        if t <= 0 or since is None or now_us - since < t * 1e6:
             return
-        if now_us - self._landed_since >= t * 1e6:
-            self._landed_since = None
-            self.core.disarm()
-            self.say(R.MAV_SEVERITY_INFO, "Disarmed after landing")
-            self.events.mode_changed = True
+        self._landed_since = self._armed_at_us = None
+        self.core.disarm()
+        self.say(R.MAV_SEVERITY_INFO, f"Disarmed by {reason}")
+        self.events.mode_changed = True
 
     # -- estimator resets and the local position ---------------------------------------------
     def _follow_estimator_resets(self) -> None:

@@ -168,6 +168,8 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     _f("RTL_RETURN_ALT", 3.0, "m", 0.5, 100, "Return altitude above home (PX4: 60 m outdoors)", "commander"),
     _f("MC_ORBIT_RAD_MAX", 1000.0, "m", 1, 10000, "Largest orbit radius", "commander"),
     _f("COM_DISARM_LAND", 2.0, "s", -1, 20, "Disarm this long after landing (-1 = never)", "commander"),
+    _f("COM_DISARM_PRFLT", 10.0, "s", -1, 20, "Disarm this long after arming without a takeoff (-1 = never)",
+       "commander"),
     _f("COM_DL_LOSS_T", 10.0, "s", 5, 300, "Ground-link loss timeout", "commander"),
     _i("NAV_DLL_ACT", 0, "", 0, 6, "Ground-link loss action: 0 off, 1 hold, 2 return, 3 land, 5/6 disarm", "commander"),
     _f("COM_RC_LOSS_T", 0.5, "s", 0, 35, "Manual control (MANUAL_CONTROL) loss timeout", "commander"),

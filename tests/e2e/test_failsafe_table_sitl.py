@@ -225,7 +225,7 @@ def test_no_position_source_descends_lands_and_ground_failures_refuse_arming(fre
     d_at = log.status_t_s[np.argmax(log.nav_state == NAV["DESCEND"])]
     assert NAV["DESCEND"] in set(log.nav_state.tolist()) and d_at > nav_fail_at + off
     assert log.said("Navigation failure: position aid lost", nav_fail_at + off, d_at + 0.1), log.messages
-    assert log.said("Landing detected", d_at) and log.said("Disarmed after landing", d_at)
+    assert log.said("Landing detected", d_at) and log.said("Disarmed by landing", d_at)
     assert log.arming_state[-1] == 1
     dist, tilt = truth_window(truth, d_at, log.t1_s, axes=slice(0, 2))  # horizontal drift
     i = np.argmin(np.abs(truth["t_s"] - log.t1_s))
@@ -327,7 +327,7 @@ def test_motion_capture_wrong_then_garbage_then_no_position_and_no_height(free_i
     d_at = log.status_t_s[np.argmax(log.nav_state == NAV["DESCEND"])]
     assert NAV["DESCEND"] in set(log.nav_state.tolist()) and d_at > t0, log.messages[-8:]
     assert log.said("Navigation failure: ", t0, d_at + 0.1), log.messages
-    assert log.said("Landing detected", d_at) and log.said("Disarmed after landing", d_at)
+    assert log.said("Landing detected", d_at) and log.said("Disarmed by landing", d_at)
     assert log.arming_state[-1] == 1
     hover_thrust = np.nanmean(log.motors[(log.motor_t_s > t0 - 3.0) & (log.motor_t_s < t0)])
     landed_at = log.said("Landing detected", d_at)[0]

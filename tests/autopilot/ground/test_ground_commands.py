@@ -74,6 +74,36 @@ def test_arm_is_accepted_on_the_ground_with_a_valid_estimate(ground_sim):
     assert sim.height() == pytest.approx(0.0, abs=0.02)
 
 
+def test_armed_without_a_takeoff_it_disarms_after_com_disarm_prflt_as_px4(ground_sim):
+    # Given a vehicle armed on the ground (PX4's COM_DISARM_PRFLT 10 s)
+    sim = ground_sim
+    mark = sim.mark()
+    assert sim.command(ARM, 1).result == OK
+    t_armed = sim.now_us
+    # When nothing asks it to take off
+    assert sim.fly(12.0, until=lambda: not sim.armed)
+    # Then it disarms COM_DISARM_PRFLT after the arming, with PX4's reason
+    texts = sim.rx("STATUSTEXT", mark)
+    t_disarmed = next(r.t_us for r in texts if r.msg.text == "Disarmed by auto preflight disarming")
+    assert (t_disarmed - t_armed) * 1e-6 == pytest.approx(sim.params["COM_DISARM_PRFLT"], abs=0.1)
+    assert sim.params["COM_DISARM_PRFLT"] == 10.0
+
+
+def test_com_disarm_prflt_negative_keeps_it_armed_and_a_takeoff_ends_the_preflight_timer(make_sim):
+    # Given COM_DISARM_PRFLT -1 (off): armed on the ground 15 s, still armed
+    sim = make_sim("ground", overrides={"COM_DISARM_PRFLT": -1.0})
+    sim.fly(0.5)
+    assert sim.command(ARM, 1).result == OK
+    sim.fly(15.0)
+    assert sim.armed
+    # Given the default again, armed, taken off 9 s later and hovering past the 10 s mark
+    sim = make_sim("ground")
+    sim.fly(0.5)
+    sim.takeoff(stow_wait_s=9.0, settle_s=3.0)
+    # Then it is still armed, flying
+    assert sim.armed and sim.height() > 1.5
+
+
 def test_a_refused_command_sent_again_once_the_cause_is_gone_is_evaluated_again(make_sim):
     # Given an arm refused because the estimate was not valid yet
     sim = make_sim("ground")
@@ -212,7 +242,7 @@ def test_land_goes_landing_then_on_ground_and_disarms_after_com_disarm_land(flyi
     assert collapsed[-2:] == [M.MAV_LANDED_STATE_LANDING, M.MAV_LANDED_STATE_ON_GROUND]
     texts = sim.rx("STATUSTEXT", mark)
     t_landed = next(r.t_us for r in texts if r.msg.text == "Landing detected")
-    t_disarmed = next(r.t_us for r in texts if r.msg.text == "Disarmed after landing")
+    t_disarmed = next(r.t_us for r in texts if r.msg.text == "Disarmed by landing")
     assert (t_disarmed - t_landed) * 1e-6 == pytest.approx(sim.params["COM_DISARM_LAND"], abs=0.1)
     assert abs(sim.home[2] - sim.truth_pos[2]) < 0.05
 

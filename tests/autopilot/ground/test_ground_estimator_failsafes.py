@@ -93,7 +93,7 @@ def test_no_position_source_left_descends_level_lands_and_disarms(flying_sim):
     assert abs(sim.truth_pos[2] - ground_d) < 0.1
     assert track.tilt < 5.0 and track.dist < 1.5
     texts = sim.texts(mark)
-    assert "Landing detected" in texts and "Disarmed after landing" in texts
+    assert "Landing detected" in texts and "Disarmed by landing" in texts
     assert not any("Attitude failure" in t for t in texts)
 
 

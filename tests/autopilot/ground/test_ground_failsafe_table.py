@@ -190,6 +190,6 @@ def test_no_position_and_no_height_descends_open_loop_level_with_the_arm_held(ma
 
     assert sim.fly(20.0, until=lambda: not sim.armed, hook=hook)
     texts = sim.texts(mark)
-    assert "Landing detected" in texts and "Disarmed after landing" in texts
+    assert "Landing detected" in texts and "Disarmed by landing" in texts
     assert abs(sim.truth_pos[2] - ground_d) < 0.1 and track.tilt_deg < 3.0
     assert worst_joint[0] < 0.1 and not any(t.startswith("Arm servo failure") for t in texts), (worst_joint, texts)

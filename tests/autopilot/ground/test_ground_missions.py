@@ -70,7 +70,7 @@ def test_takeoff_ee_waypoint_land_mission_flies_end_to_end(ground_sim):
     assert best[0] <= 0.005
     assert sim.commander.landed_state == M.MAV_LANDED_STATE_ON_GROUND
     assert abs(sim.home[2] - sim.truth_pos[2]) < 0.05
-    assert "Disarmed after landing" in sim.texts(mark)
+    assert "Disarmed by landing" in sim.texts(mark)
 
 
 def test_the_end_effector_waypoint_hold_time_is_flown_before_the_next_item(ground_sim):
