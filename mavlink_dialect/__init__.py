@@ -198,10 +198,11 @@ class Codec:
             self._signing.link_id = self._link_id  # one shared state, one link id per codec
             data = msg.pack(mav)
         else:
-            payload_of = _payload_packer(type(msg)) if not mav.signing.sign_outgoing else None
-            if payload_of is not None:
-                data = _frame_v2(payload_of(msg), msg._header.msgId, msg.crc_extra, mav.seq, mav.srcSystem,
-                                 mav.srcComponent)
+            framer = _framers.get(msg.__class__, _NOT_FAST)
+            if framer is _NOT_FAST:
+                framer = _framer(msg.__class__)
+            if framer is not None and not mav.signing.sign_outgoing:
+                data = framer(msg, mav.seq, mav.srcSystem, mav.srcComponent)
             else:
                 data = msg.pack(mav)
         mav.seq = (mav.seq + 1) % 256
@@ -379,15 +380,16 @@ class Codec:
 # the cost of the lockstep link (thousands of frames per second each way). The fast paths below do
 # the same work with each message type's layout compiled once from the generated tables
 # (`orders`, `lengths`, `ordered_fieldnames`, `unpacker`, `crc_extra`) and build the same
-# generated message objects. Signed frames, MAVLink 1, unknown ids and messages with char arrays
+# generated message objects; an unsigned frame is packed by one function per type (`_framer`), the
+# ground links' telemetry included. Signed frames, MAVLink 1, unknown ids and messages with char arrays
 # go through pymavlink. tests/mavlink_dialect checks both paths agree, byte for byte and field for
 # field, on every message type.
 
 _NOT_FAST = object()
 _REJECTED = object()
 _layouts: dict = {}
-_packers: dict = {}
-_HEADER = struct.Struct("<BBBBBBBHB")
+_framers: dict = {}
+_HEADER_V2 = struct.Struct("<BBBBBBHB")  # len, incompat, compat, seq, sysid, compid, msgid (24 bit)
 _CRC = struct.Struct("<H")
 
 
@@ -459,28 +461,27 @@ def _fast_decode(frame: bytearray):
     return msg
 
 
-def _payload_packer(msgtype):
-    fn = _packers.get(msgtype, _NOT_FAST)
-    if fn is _NOT_FAST:
-        fn = None
-        if b"c" not in bytes(msgtype.native_format):
-            args = []
-            for name, length in zip(msgtype.ordered_fieldnames, msgtype.lengths):
-                if length == 1:
-                    args.append(f"m.{name}")
-                else:
-                    args.extend(f"m.{name}[{i}]" for i in range(length))
-            src = f"def payload(m, _p=unpacker.pack):\n    return _p({', '.join(args)})\n"
-            ns = {"unpacker": msgtype.unpacker}
-            exec(src, ns)  # noqa: S102 - the source is built from the generated field tables only
-            fn = ns["payload"]
-        _packers[msgtype] = fn
+def _framer(msgtype):
+    """The unsigned MAVLink 2 frame of a `msgtype` message, as one function compiled from the
+    generated tables: `framer(msg, seq, sysid, compid) -> bytes`, the fields read in wire order,
+    trailing zero bytes of the payload dropped (at least one byte stays, as pymavlink keeps it).
+    None for types with char fields (pymavlink packs those)."""
+    fn = None
+    if b"c" not in bytes(msgtype.native_format):
+        args = []
+        for name, length in zip(msgtype.ordered_fieldnames, msgtype.lengths):
+            if length == 1:
+                args.append(f"m.{name}")
+            else:
+                args.extend(f"m.{name}[{i}]" for i in range(length))
+        msg_id = msgtype.id
+        src = (f"def framer(m, seq, sysid, compid, _p=_s.pack, _h=_h, _c=_c, _crc=_crc, _x=_x):\n"
+               f"    payload = _p({', '.join(args)}).rstrip(b'\\0') or b'\\0'\n"
+               f"    body = _h(len(payload), 0, 0, seq, sysid, compid, {msg_id & 0xFFFF}, {msg_id >> 16}) + payload\n"
+               f"    return b'\\xfd' + body + _c(_crc(body, _x))\n")
+        ns = {"_s": msgtype.unpacker, "_h": _HEADER_V2.pack, "_c": _CRC.pack, "_crc": frame_crc,
+              "_x": _EXTRA_BYTES[msgtype.crc_extra]}
+        exec(src, ns)  # noqa: S102 - the source is built from the generated field tables only
+        fn = ns["framer"]
+    _framers[msgtype] = fn
     return fn
-
-
-def _frame_v2(payload: bytes, msg_id: int, crc_extra: int, seq: int, sysid: int, compid: int) -> bytes:
-    n = len(payload)
-    while n > 1 and payload[n - 1] == 0:  # MAVLink 2 drops trailing zero bytes of the payload
-        n -= 1
-    body = _HEADER.pack(253, n, 0, 0, seq, sysid, compid, msg_id & 0xFFFF, msg_id >> 16)[1:] + payload[:n]
-    return b"\xfd" + body + _CRC.pack(_crc16(body, crc_extra))

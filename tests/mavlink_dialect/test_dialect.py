@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import random
@@ -344,6 +345,59 @@ def test_sequence_number_and_stats():
     rx = Codec(255, 190)
     assert len(rx.parse(b"".join(frames))) == 300
     assert rx.stats()["bytes_received"] == sum(map(len, frames)) and rx.stats()["pending_bytes"] == 0
+
+
+def _random_message(rng: random.Random, msgtype):
+    """A `msgtype` message with random in-range values; about a third of the fields (often the
+    trailing extensions, which MAVLink 2 truncates) zero."""
+    ints = {"B": (0, 255), "b": (-128, 127), "H": (0, 65535), "h": (-32768, 32767), "I": (0, 2**32 - 1),
+            "i": (-(2**31), 2**31 - 1), "Q": (0, 2**64 - 1), "q": (-(2**63), 2**63 - 1)}
+    codes = dict(zip(msgtype.ordered_fieldnames, msgtype.native_format.decode()[1:]))
+    lengths = dict(zip(msgtype.ordered_fieldnames, msgtype.lengths))
+    zero_tail = rng.random() < 0.5
+
+    def value(code, k):
+        if rng.random() < 0.3 or (zero_tail and k >= len(msgtype.fieldnames) // 2):
+            return 0.0 if code in "fd" else 0
+        if code in "fd":
+            return rng.choice([NAN, math.inf, rng.uniform(-1e4, 1e4), rng.uniform(-1e-3, 1e-3)])
+        lo, hi = ints[code]
+        return rng.randint(lo, hi)
+
+    args = []
+    for k, name in enumerate(msgtype.fieldnames):
+        code, n = codes[name], lengths[name]
+        if code == "c":
+            args.append(bytes(rng.randint(32, 126) for _ in range(rng.randint(0, n))))
+        else:
+            args.append(value(code, k) if n == 1 else [value(code, k) for _ in range(n)])
+    return msgtype(*args)
+
+
+@pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
+def test_codec_frames_are_pymavlinks_for_every_message_type(signed):
+    """Codec.pack compiles a framer per message type: its frames are pymavlink's own, byte for
+    byte, for every type of the dialect, with the sequence number running on (and wrapping) and,
+    on a signing codec, the same signatures."""
+    rng = random.Random(45000 + signed)
+    codec = Codec(42, 191)
+    ref = mavlink.MAVLink(None, srcSystem=42, srcComponent=191)
+    if signed:
+        key = bytes(range(32))
+        state, ref_state = mavlink.MAVLinkSigning(), mavlink.MAVLinkSigning()
+        for st in (state, ref_state):
+            st.secret_key, st.timestamp, st.sign_outgoing = key, 123_456_789, True
+        codec.enable_signing(state, link_id=3)
+        ref.signing = ref_state
+        ref_state.link_id = 3
+    for round_ in range(3):
+        for msg_id in sorted(mavlink.mavlink_map):
+            msgtype = mavlink.mavlink_map[msg_id]
+            msg = _random_message(rng, msgtype)
+            want = copy.deepcopy(msg).pack(ref)  # pymavlink's pack stores its frame in the message
+            ref.seq = (ref.seq + 1) % 256
+            assert codec.pack(msg) == want, (msgtype.msgname, round_)
+    assert codec.mav.seq == ref.seq == (3 * len(mavlink.mavlink_map)) % 256
 
 
 def _frames():
