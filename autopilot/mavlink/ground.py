@@ -273,11 +273,9 @@ class GroundLinks:
         return handler(self, Command(cmd, p, is_int, frame, extra), now_us)
 
     def _pack(self, pack, m, now_us: int) -> bytes:
-        """One frame; a value its field cannot carry is saturated (`telemetry.saturate`) first."""
-        try:
-            return pack(m)
-        except (struct.error, OverflowError, TypeError, ValueError):
-            saturate(m)
+        """One frame of a message its codec refused: a value its field cannot carry is saturated
+        (`telemetry.saturate`) and it is packed again (poll tries `pack` first)."""
+        saturate(m)
         try:
             return pack(m)
         except Exception as e:
@@ -305,23 +303,28 @@ class GroundLinks:
             self._broadcast.append(self.telemetry.mission_current(now_us))
         out: dict[Link, bytes] = {}
         texts: dict[int, object] = {}
-        build, sample = self.telemetry.build, self.telemetry.sample
+        builders, sample = self.telemetry.builders, self.telemetry.sample
+        broadcast = self._broadcast
         for link in self.links:
             msgs = link.outbox
             link.outbox = []
-            msgs.extend(self._broadcast)
-            msgs.extend(extra)  # param lists and mission retries go to every link (PX4 broadcasts them)
-            msgs.extend(link.logs.poll(now_us))
-            msgs.extend(link.ftp.poll(now_us))
+            msgs += broadcast
+            msgs += extra  # param lists and mission retries go to every link (PX4 broadcasts them)
+            msgs += link.logs.poll(now_us)
+            msgs += link.ftp.poll(now_us)
             streams = link.streams
+            intervals = streams.intervals_us
             for mid in streams.due(now_us) if not silent else (SILENT_STREAMS if heartbeat else ()):
-                if streams.intervals_us.get(mid, 0) < 0:  # unlimited: each new sample once
+                if intervals.get(mid, 0) < 0:  # unlimited: each new sample once
                     s = sample(mid)
                     if s is None or streams.last_sample.get(mid) is s:
                         continue
                     streams.last_sample[mid] = s
+                b = builders.get(mid)
+                if b is None:
+                    continue
                 try:
-                    m = build(mid, now_us)
+                    m = b(now_us)
                 except Exception as e:  # a builder bug must not stop the link: that stream skips this turn
                     self.v.core.incidents.contained(f"telemetry {M.mavlink_map[mid].msgname}", e, now_us)
                     continue
@@ -337,8 +340,11 @@ class GroundLinks:
                             self._text_id = self._text_id % 65535 + 1
                             frames.extend(pack(c) for c in _chunks(m, self._text_id))
                             continue
-                    frames.append(self._pack(pack, m, now_us))
-                out[link] = b"".join(f for f in frames if f)
+                    try:
+                        frames.append(pack(m))
+                    except (struct.error, OverflowError, TypeError, ValueError):
+                        frames.append(self._pack(pack, m, now_us))
+                out[link] = b"".join(frames)  # a message that could not be packed at all is b""
         self._broadcast = []
         if self.on_statustext is not None:
             for m in texts.values():
