@@ -68,13 +68,31 @@ def bad_quaternion(name: str, q) -> str | None:
     return f"{name} norm {math.sqrt(n2):.6g} is not 1"
 
 
+def bad_accel_gyro(acc, gyr) -> str | None:
+    """The IMU sample as vectors (the sim link checks the tuples it then hands on)."""
+    a0, a1, a2 = acc
+    g0, g1, g2 = gyr
+    la, lg = ACCEL_MAX_M_S2, GYRO_MAX_RAD_S
+    if -la <= a0 <= la and -la <= a1 <= la and -la <= a2 <= la and -lg <= g0 <= lg and -lg <= g1 <= lg \
+            and -lg <= g2 <= lg:  # the good path: one comparison chain (false for NaN and Inf)
+        return None
+    return _bad_vector("accel", acc, la) or _bad_vector("gyro", gyr, lg)
+
+
 def bad_imu(m) -> str | None:
-    return (_bad_vector("accel", (m.xacc, m.yacc, m.zacc), ACCEL_MAX_M_S2)
-            or _bad_vector("gyro", (m.xgyro, m.ygyro, m.zgyro), GYRO_MAX_RAD_S))
+    return bad_accel_gyro((m.xacc, m.yacc, m.zacc), (m.xgyro, m.ygyro, m.zgyro))
+
+
+def bad_mag_vector(mag) -> str | None:
+    m0, m1, m2 = mag
+    lim = MAG_MAX_GAUSS
+    if -lim <= m0 <= lim and -lim <= m1 <= lim and -lim <= m2 <= lim:
+        return None
+    return _bad_vector("mag", mag, lim)
 
 
 def bad_mag(m) -> str | None:
-    return _bad_vector("mag", (m.xmag, m.ymag, m.zmag), MAG_MAX_GAUSS)
+    return bad_mag_vector((m.xmag, m.ymag, m.zmag))
 
 
 def bad_baro(m) -> str | None:
@@ -100,10 +118,18 @@ def bad_joints(position, velocity) -> str | None:
             or _bad_vector("joint velocity", velocity, JOINT_QDOT_MAX_RAD_S))
 
 
+def _within3(v, limit: float) -> bool:
+    x, y, z = v[0], v[1], v[2]
+    return -limit <= x <= limit and -limit <= y <= limit and -limit <= z <= limit
+
+
 def bad_ground_truth(m) -> str | None:
-    return (_bad_vector("position", m.position, TRUTH_POS_MAX_M)
-            or _bad_vector("velocity", m.velocity, 1e4) or _bad_vector("acceleration", m.acceleration, 1e5)
-            or bad_quaternion("q", m.q) or _bad_vector("angular velocity", m.angular_velocity, 1e3))
+    p, v, a, q, w = m.position, m.velocity, m.acceleration, m.q, m.angular_velocity
+    if _within3(p, TRUTH_POS_MAX_M) and _within3(v, 1e4) and _within3(a, 1e5) and _within3(w, 1e3):
+        return bad_quaternion("q", q)  # the good path: no per-value loop (the checks below say what failed)
+    return (_bad_vector("position", p, TRUTH_POS_MAX_M)
+            or _bad_vector("velocity", v, 1e4) or _bad_vector("acceleration", a, 1e5)
+            or bad_quaternion("q", q) or _bad_vector("angular velocity", w, 1e3))
 
 
 def bad_hil_state_quaternion(m) -> str | None:

@@ -55,16 +55,19 @@ _UNUSED_CONTROLS = (0.0,) * 10  # channels 6-15
 MODE_FLAG_ARMED = 128
 MODE_FLAG_CUSTOM = 1
 FLAG_LOCKSTEP = 1
+_MODE_ARMED = MODE_FLAG_CUSTOM | MODE_FLAG_ARMED
 HIL_STATE_INTERVAL_US = 5000
 
 GROUP_ACCEL = 0b111
 GROUP_GYRO = 0b111 << 3
 GROUP_MAG = 0b111 << 6
 GROUP_BARO = (1 << 9) | (1 << 11) | (1 << 12)
+_GROUP_IMU = GROUP_ACCEL | GROUP_GYRO
 # The per-step exchange, packed and parsed without pymavlink's message objects.
 _FAST_IDS = (mavlink.MAVLINK_MSG_ID_HIL_SENSOR, mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_HIL_GPS,
              mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE, mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH,
              mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS)
+_HIL_SENSOR = mavlink.MAVLINK_MSG_ID_HIL_SENSOR
 _MOCAP_TYPES = (mavlink.MAV_ESTIMATOR_TYPE_MOCAP, mavlink.MAV_ESTIMATOR_TYPE_VISION, mavlink.MAV_ESTIMATOR_TYPE_VIO)
 MAX_GAP_US = 1_000_000  # a forward step larger than this within one connection is a discontinuity
 RECONNECT_GAP_US = 100_000  # after a reconnection the clock must go on within this to be the same plant
@@ -129,6 +132,12 @@ class SimLink:
         self.last_controls: list[float] = [0.0] * 16  # the last HIL_ACTUATOR_CONTROLS.controls sent
         self.peer: tuple[int, int] | None = None  # the plant's (sysid, compid)
         self._dialect_seen = False  # ARM_JOINT_STATE or SIM_GROUND_TRUTH: this project's plant
+        self._handlers = {  # every message but HIL_SENSOR: (msg, sample time) -> None
+            mavlink.MAVLINK_MSG_ID_HIL_GPS: self._hil_gps, mavlink.MAVLINK_MSG_ID_ODOMETRY: self._odometry,
+            mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE: self._arm_joint_state,
+            mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH: self._ground_truth,
+            mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: self._hil_state_quaternion,
+        }
 
     def simulator(self) -> str:
         """What is on the other end, from what it sent (PX4 writes the board name as ver_hw):
@@ -178,16 +187,18 @@ class SimLink:
                 self.on_step(t, out)
 
     def receive(self, data: bytes) -> bytes:
-        self.run_deferred()
+        if self._deferred:
+            self.run_deferred()
         out = self._pending
         self._pending = []
+        dispatch = self._dispatch
         for msg in self.frames.parse(data):
             try:
-                reply = self._dispatch(msg)
+                reply = dispatch(msg)
             except Exception as e:  # a bug reached by some input: contained, reported, the message dropped
                 self.incidents.contained(f"sim link {msg.get_type()}", e, self.time_us or 0)
                 reply = self._actuators(int(self.time_us or 0), self._last_out) \
-                    if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_HIL_SENSOR else None
+                    if msg.get_msgId() == _HIL_SENSOR else None
             if reply is not None:
                 out.append(reply)
         return b"".join(out)
@@ -201,75 +212,83 @@ class SimLink:
 
     def _dispatch(self, msg) -> bytes | None:
         mid = msg.get_msgId()
-        core = self.core
         if self.peer is None:
             self.peer = (msg.get_srcSystem(), msg.get_srcComponent())
-        if mid == mavlink.MAVLINK_MSG_ID_HIL_SENSOR:
+        if mid == _HIL_SENSOR:
             return self._hil_sensor(msg)
-        t = self.time_us if self.time_us is not None else 0
-        sens = core.sensors
-        if mid == mavlink.MAVLINK_MSG_ID_HIL_GPS:
-            bad = hil_checks.bad_gps(msg)
+        handler = self._handlers.get(mid)
+        if handler is None:
+            self.stats.ignored += 1
+        else:
+            handler(msg, self.time_us if self.time_us is not None else 0)
+        return None
+
+    def _hil_gps(self, msg, t: int) -> None:
+        bad = hil_checks.bad_gps(msg)
+        if bad:
+            self._reject("HIL_GPS", bad, self.core.sensors.gps)
+            return
+        fix = self.failures.gps(t, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
+                                (msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01))
+        if fix is None:
+            return
+        lat, lon, alt, vel = fix[0], fix[1], fix[2], fix[3:]
+        if msg.fix_type >= 3:
+            self.stats.gps += 1
+            self.core.on_gps(t, lat, lon, alt, vel)
+        if self.on_gps is not None:
+            self.on_gps(lat, lon, alt, vel, msg.eph * 0.01, msg.epv * 0.01, msg.fix_type, msg.satellites_visible)
+
+    def _odometry(self, msg, t: int) -> None:
+        if msg.estimator_type in _MOCAP_TYPES and msg.frame_id in (mavlink.MAV_FRAME_LOCAL_NED,
+                                                                   mavlink.MAV_FRAME_LOCAL_FRD):
+            bad = hil_checks.bad_odometry(msg)
             if bad:
-                self._reject("HIL_GPS", bad, sens.gps)
-                return None
-            fix = self.failures.gps(t, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
-                                    (msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01))
-            if fix is None:
-                return None
-            lat, lon, alt, vel = fix[0], fix[1], fix[2], fix[3:]
-            if msg.fix_type >= 3:
-                self.stats.gps += 1
-                core.on_gps(t, lat, lon, alt, vel)
-            if self.on_gps is not None:
-                self.on_gps(lat, lon, alt, vel, msg.eph * 0.01, msg.epv * 0.01, msg.fix_type, msg.satellites_visible)
-        elif mid == mavlink.MAVLINK_MSG_ID_ODOMETRY:
-            if msg.estimator_type in _MOCAP_TYPES and msg.frame_id in (mavlink.MAV_FRAME_LOCAL_NED,
-                                                                       mavlink.MAV_FRAME_LOCAL_FRD):
-                bad = hil_checks.bad_odometry(msg)
-                if bad:
-                    self._reject("ODOMETRY", bad, sens.mocap)
-                    return None
-                self.stats.mocap += 1
-                self.failures.mocap(core, t, (msg.x, msg.y, msg.z), tuple(msg.q))
-        elif mid == mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE:
-            self._dialect_seen = True
-            if not self.want_truth and msg.joint_count >= 2:
-                bad = hil_checks.bad_joints(msg.position[:2], msg.velocity[:2])
-                if bad:
-                    self._reject("ARM_JOINT_STATE", bad, sens.joints)
-                    return None
-                self.stats.joints += 1
-                core.on_joints(t, tuple(msg.position[:2]), tuple(msg.velocity[:2]))
-        elif mid == mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH:
-            self._dialect_seen = True
-            bad = hil_checks.bad_ground_truth(msg)
+                self._reject("ODOMETRY", bad, self.core.sensors.mocap)
+                return
+            self.stats.mocap += 1
+            self.failures.mocap(self.core, t, (msg.x, msg.y, msg.z), tuple(msg.q))
+
+    def _arm_joint_state(self, msg, t: int) -> None:
+        self._dialect_seen = True
+        if not self.want_truth and msg.joint_count >= 2:
+            bad = hil_checks.bad_joints(msg.position[:2], msg.velocity[:2])
             if bad:
-                self._reject("SIM_GROUND_TRUTH", bad)
-                return None
-            self.stats.truth += 1
-            if not self._truth_precise:
-                self._truth_precise = True
-                self._pending.append(self._set_interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, -1))
-            core.on_truth(t, tuple(msg.position), tuple(msg.velocity), tuple(msg.acceleration), tuple(msg.q),
-                          tuple(msg.angular_velocity))
+                self._reject("ARM_JOINT_STATE", bad, self.core.sensors.joints)
+                return
+            self.stats.joints += 1
+            self.core.on_joints(t, tuple(msg.position[:2]), tuple(msg.velocity[:2]))
+
+    def _ground_truth(self, msg, t: int) -> None:
+        self._dialect_seen = True
+        bad = hil_checks.bad_ground_truth(msg)
+        if bad:
+            self._reject("SIM_GROUND_TRUTH", bad)
+            return
+        self.stats.truth += 1
+        if not self._truth_precise:
+            self._truth_precise = True
+            self._pending.append(self._set_interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, -1))
+        core = self.core
+        core.on_truth(t, tuple(msg.position), tuple(msg.velocity), tuple(msg.acceleration), tuple(msg.q),
+                      tuple(msg.angular_velocity))
+        if self.want_truth and self.joints:
             jq, jv = msg.joint_position, msg.joint_velocity
-            if self.want_truth and self.joints and math.isfinite(jq[0]) and math.isfinite(jq[1]):  # NaN: no arm
+            q0, q1 = jq[0], jq[1]
+            if math.isfinite(q0) and math.isfinite(q1):  # NaN: no arm
                 bad = hil_checks.bad_joints(jq[:2], jv[:2])
                 if bad:
-                    self._reject("SIM_GROUND_TRUTH", bad, sens.joints)
+                    self._reject("SIM_GROUND_TRUTH", bad, core.sensors.joints)
                 else:
-                    core.on_joints(t, (jq[0], jq[1]), (jv[0], jv[1]))
-        elif mid == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
-            if not self._truth_precise:
-                bad = hil_checks.bad_hil_state_quaternion(msg)
-                if bad:
-                    self._reject("HIL_STATE_QUATERNION", bad)
-                    return None
-                self._coarse_truth(t, msg)
-        else:
-            self.stats.ignored += 1
-        return None
+                    core.on_joints(t, (q0, q1), (jv[0], jv[1]))
+
+    def _hil_state_quaternion(self, msg, t: int) -> None:
+        if not self._truth_precise:
+            bad = hil_checks.bad_hil_state_quaternion(msg)
+            if bad:
+                self._reject("HIL_STATE_QUATERNION", bad)
+                return
+            self._coarse_truth(t, msg)
 
     def _coarse_truth(self, t: int, msg) -> None:
         """Ground truth from HIL_STATE_QUATERNION (jMAVSim, Gazebo): cm-level position."""
@@ -328,25 +347,26 @@ class SimLink:
             self._last_out = _SAFE_OUT
         self.time_us = t
         core = self.core
-        sens = core.sensors
         f = msg.fields_updated
         failures = self.failures
-        if f & (GROUP_ACCEL | GROUP_GYRO) == GROUP_ACCEL | GROUP_GYRO:
-            bad = hil_checks.bad_imu(msg)
+        if f & _GROUP_IMU == _GROUP_IMU:
+            acc, gyr = (msg.xacc, msg.yacc, msg.zacc), (msg.xgyro, msg.ygyro, msg.zgyro)
+            bad = hil_checks.bad_accel_gyro(acc, gyr)
             if bad:
-                self._reject("HIL_SENSOR", bad, sens.imu)
+                self._reject("HIL_SENSOR", bad, core.sensors.imu)
             else:
-                failures.imu(core, t, (msg.xacc, msg.yacc, msg.zacc), (msg.xgyro, msg.ygyro, msg.zgyro))
+                failures.imu(core, t, acc, gyr)
         if f & GROUP_MAG == GROUP_MAG:
-            bad = hil_checks.bad_mag(msg)
+            mag = (msg.xmag, msg.ymag, msg.zmag)
+            bad = hil_checks.bad_mag_vector(mag)
             if bad:
-                self._reject("HIL_SENSOR", bad, sens.mag)
+                self._reject("HIL_SENSOR", bad, core.sensors.mag)
             else:
-                failures.mag(core, t, (msg.xmag, msg.ymag, msg.zmag))
+                failures.mag(core, t, mag)
         if f & GROUP_BARO == GROUP_BARO:
             bad = hil_checks.bad_baro(msg)
             if bad:
-                self._reject("HIL_SENSOR", bad, sens.baro)
+                self._reject("HIL_SENSOR", bad, core.sensors.baro)
             else:
                 failures.baro(core, t, msg.abs_pressure, msg.temperature)
         self.stats.sensor_samples += 1
@@ -366,7 +386,8 @@ class SimLink:
         # ROTOR_CHANNELS 0-3 and JOINT_CHANNELS 4, 5, unrolled (every lockstep step): rotors as
         # commanded (non-finite -> 0), servo torques as a fraction of AM_TAU_MAX_NM within -1..1.
         u0, u1, u2, u3 = rotor_cmd
-        j0, j1 = joint_tau[0] / self.tau_max_nm, joint_tau[1] / self.tau_max_nm
+        tau_max = self.tau_max_nm
+        j0, j1 = joint_tau[0] / tau_max, joint_tau[1] / tau_max
         isfinite = math.isfinite
         controls = [u0 if isfinite(u0) else 0.0, u1 if isfinite(u1) else 0.0,
                     u2 if isfinite(u2) else 0.0, u3 if isfinite(u3) else 0.0,
@@ -374,5 +395,5 @@ class SimLink:
                     (-1.0 if j1 < -1.0 else (1.0 if j1 > 1.0 else j1)) if isfinite(j1) else 0.0, *_UNUSED_CONTROLS]
         self.last_controls = controls
         self.stats.actuator_replies += 1
-        return self._pack_actuators(time_usec=t, controls=controls,
-                                    mode=MODE_FLAG_CUSTOM | (MODE_FLAG_ARMED if out.armed else 0), flags=FLAG_LOCKSTEP)
+        # positional, in the message's field order: time_usec, controls, mode, flags
+        return self._pack_actuators(t, controls, _MODE_ARMED if out.armed else MODE_FLAG_CUSTOM, FLAG_LOCKSTEP)
