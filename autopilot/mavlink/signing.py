@@ -252,15 +252,18 @@ class SigningPolicy:
     def poll(self, now_us: int) -> list:
         """Messages for every link: queued STATUSTEXTs, a rejection summary (at most every 10 s while
         rejections go on) and, with a key, NAMED_VALUE_INT SIGN_REJ at 1 Hz."""
-        from autopilot.mavlink.ground import statustext
-
         total = self.rejected_total
         if total > self._reported and now_us >= self._next_text_us:
             self._say(now_us, M.MAV_SEVERITY_WARNING, self._summary(total - self._reported))
             self._reported = total
             self._next_text_us = now_us + REJECT_TEXT_PERIOD_US
-        out = [statustext(sev, text) for sev, text in self._texts]
-        self._texts.clear()
+        if self._texts:  # (imported here: ground imports this module; a poll without texts imports nothing)
+            from autopilot.mavlink.ground import statustext
+
+            out = [statustext(sev, text) for sev, text in self._texts]
+            self._texts.clear()
+        else:
+            out = []
         if self.active:
             if now_us >= self._next_counter_us:
                 self._next_counter_us = now_us + COUNTER_PERIOD_US
@@ -270,6 +273,8 @@ class SigningPolicy:
                 try:
                     self.checkpoint()
                 except KeyStoreError as e:
+                    from autopilot.mavlink.ground import statustext
+
                     out.append(statustext(M.MAV_SEVERITY_ERROR, f"Signing: {e}"))
         return out
 

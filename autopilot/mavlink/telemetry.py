@@ -531,10 +531,11 @@ class Telemetry:
             return None
         R = quat_to_rot(st.q_wxyz)
         p, Re = ee_pose(st.pos_ned_m, R, js.q_rad, core.geom)
-        q = _rot_to_quat(Re)
+        p = p.tolist()  # floats from here on: the same values, without numpy's per-element indexing
+        q = _rot_to_quat(Re.tolist())
         t = core.bus.ee_target
         if t is not None:
-            err = math.dist(p.tolist(), t.pos_ned_m)
+            err = math.dist(p, t.pos_ned_m)
             ypr = quat_to_euler_zyx(q)
             att_err = math.hypot(_wrap(t.yaw_rad - ypr[0]), t.pitch_rad - ypr[1])
             status = 2 if err <= self.v.params["EE_ACC_RAD"] else 1
@@ -543,7 +544,7 @@ class Telemetry:
             err = att_err = math.nan
             status, target = 0, _NAN3
         return M.MAVLink_end_effector_state_message(
-            time_usec=now_us, position=p.tolist(), q=list(q), target=target,
+            time_usec=now_us, position=p, q=list(q), target=target,
             target_yaw=t.yaw_rad if t else math.nan, target_pitch=t.pitch_rad if t else math.nan,
             position_error=err, attitude_error=att_err, status=status)
 
