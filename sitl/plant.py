@@ -41,7 +41,6 @@ from sitl.sensors import (
 )
 
 KEYFRAMES = ("hover", "ground")
-_VEC3, _VEC4 = struct.Struct("=3d"), struct.Struct("=4d")
 # `Plant.sample_state()`'s flat tuple, NED/FRD: joints, then what HIL_STATE_QUATERNION carries
 STATE_FIELDS = ("q1_rad", "q2_rad", "qdot1_rad_s", "qdot2_rad_s", "pos_n_m", "pos_e_m", "pos_d_m",
                 "vel_n_m_s", "vel_e_m_s", "vel_d_m_s", "acc_n_m_s2", "acc_e_m_s2", "acc_d_m_s2",
@@ -60,6 +59,16 @@ class Truth(NamedTuple):
     ee_q_wxyz: tuple[float, float, float, float]  # end-effector frame -> NED
     q_rad: tuple[float, float]
     qdot_rad_s: tuple[float, float]
+
+
+_new = tuple.__new__  # builds a NamedTuple without its Python-level constructor (every sensor step)
+
+
+def _truth_of(s: tuple[float, ...], rest: tuple[float, ...]) -> Truth:
+    """`Truth` of a `_state()` tuple `s` and the `_rest_struct` values `rest` of the same sample."""
+    _, _, _, _, _, _, ex, ey, ez, ew, eqx, eqy, eqz = rest
+    return _new(Truth, (s[4:7], s[7:10], s[13:17], s[17:20], s[10:13], (ex, -ey, -ez), (ew, eqx, -eqy, -eqz),
+                        s[0:2], s[2:4]))  # (the end-effector's frames as in _state)
 
 
 class PlantSample(NamedTuple):
@@ -92,6 +101,11 @@ class Plant:
             if hz <= 0 or rates.imu_hz % hz:
                 raise ValueError(f"{name} rate {hz} Hz must divide the IMU rate {rates.imu_hz} Hz")
             self._decim[name] = rates.imu_hz // hz
+        # sample(): each slower sensor reports when the tick is a multiple of its decimation (0: never)
+        cfg = self.sensor_config
+        self._dec_mag, self._dec_baro, self._dec_joints = (self._decim[n] for n in ("mag", "baro", "joints"))
+        self._dec_gps = self._decim["gps"] if cfg.gps_enabled else 0
+        self._dec_mocap = self._decim["mocap"] if cfg.mocap_enabled else 0
         self.model = build_model(self.preset)
         self.model.opt.timestep = 1.0 / physics_hz
         self.data = mujoco.MjData(self.model)
@@ -118,6 +132,10 @@ class Plant:
         self._a_q = (adr["q1"], adr["q2"])
         self._a_qd = (adr["qd1"], adr["qd2"])
         self._state_struct = self._state_reader()
+        # the rest of a sample: the raw accelerometer (the IMU's specific force), the magnetometer
+        # and the end-effector pose, in one unpack_from (pad bytes skip what _state reads)
+        self._rest_struct = self._reader([("accel", self._a_accel, 3), ("mag", self._a_mag, 3),
+                                          ("ee_pos", self._a_eepos, 3), ("ee_quat", self._a_eequat, 4)])
         self._joint_qpos = [int(m.jnt_qposadr[m.joint(j).id]) for j in ARM_JOINTS]
         self._joint_ids = [m.joint(j).id for j in ARM_JOINTS]
         self._locks: dict[int, object] = {}  # jammed joints (faults): index -> its own range, to restore
@@ -225,13 +243,18 @@ class Plant:
     def _state_reader(self) -> struct.Struct:
         """One `unpack_from` of the sensor buffer that picks accel, gyro, body pose and velocity and
         the joints out of it in one call (pad bytes skip the rest): `_state` runs every sensor step."""
-        fields = [(self._a_accel, 3), (self._a_gyro, 3), (self._a_pos, 3), (self._a_quat, 4), (self._a_vel, 3),
-                  (self._a_q[0], 1), (self._a_q[1], 1), (self._a_qd[0], 1), (self._a_qd[1], 1)]
+        return self._reader([("accel", self._a_accel, 3), ("gyro", self._a_gyro, 3), ("body_pos", self._a_pos, 3),
+                             ("body_quat", self._a_quat, 4), ("body_linvel", self._a_vel, 3), ("q1", self._a_q[0], 1),
+                             ("q2", self._a_q[1], 1), ("qd1", self._a_qd[0], 1), ("qd2", self._a_qd[1], 1)])
+
+    @staticmethod
+    def _reader(fields: list[tuple[str, int, int]]) -> struct.Struct:
+        """A struct that reads the sensors `fields` ((name, address, size), in buffer order) out of
+        the sensor buffer in one `unpack_from`, pad bytes over the sensors between them."""
         fmt, at = "=", 0
-        for adr, n in fields:
+        for _, adr, n in fields:
             if adr < at:
-                raise ValueError("model sensors must come in the order accel, gyro, body_pos, body_quat, "
-                                 "body_linvel, q1, q2, qd1, qd2")
+                raise ValueError("model sensors must come in the order " + ", ".join(f[0] for f in fields))
             fmt += f"{(adr - at) * 8}x{n}d"
             at = adr + n
         return struct.Struct(fmt)
@@ -252,11 +275,7 @@ class Plant:
         """`Truth` of the current sensor data; `s` is its `_state()` if the caller has it already."""
         if s is None:
             s = self._state()
-        sd = self._sensordata
-        ex, ey, ez = _VEC3.unpack_from(sd, self._a_eepos * 8)
-        ew, eqx, eqy, eqz = _VEC4.unpack_from(sd, self._a_eequat * 8)
-        return Truth(s[4:7], s[7:10], s[13:17], s[17:20], s[10:13], (ex, -ey, -ez), (ew, eqx, -eqy, -eqz),
-                     s[0:2], s[2:4])  # (the end-effector's frames as in _state)
+        return _truth_of(s, self._rest_struct.unpack_from(self._sensordata))
 
     def sample_truth(self) -> Truth:
         """Ground truth at the current time without the sensor models (and without drawing from
@@ -277,20 +296,19 @@ class Plant:
         """Sensor readings at the current time; slower sensors report on their own ticks."""
         mujoco.mj_forward(self.model, self.data)
         self._forwarded = True
-        sd = self.data.sensordata.tolist()
-        truth = self._truth()
+        rest = self._rest_struct.unpack_from(self._sensordata)
+        truth = _truth_of(self._state(), rest)
         s = self.sensors
         k = self._tick
-        dec = self._decim
-        a, mg = self._a_accel, self._a_mag
-        imu = s.imu(vec_world_to_ned(sd[a : a + 3]), truth.omega_frd_rad_s)
-        mag = s.mag(vec_world_to_ned(sd[mg : mg + 3])) if k % dec["mag"] == 0 else None
-        cfg = self.sensor_config
-        baro = s.baro(cfg.home_alt_m - truth.pos_ned_m[2]) if k % dec["baro"] == 0 else None
-        gps = s.gps(truth.pos_ned_m, truth.vel_ned_m_s) if cfg.gps_enabled and k % dec["gps"] == 0 else None
-        mocap = s.mocap(truth.pos_ned_m, truth.q_wxyz) if cfg.mocap_enabled and k % dec["mocap"] == 0 else None
-        joints = s.joints(truth.q_rad, truth.qdot_rad_s) if k % dec["joints"] == 0 else None
-        return PlantSample(self.time_us, imu, mag, baro, gps, mocap, joints, truth)
+        # raw accelerometer and magnetometer, body FLU -> FRD (sitl.frames), inlined
+        imu = s.imu((rest[0], -rest[1], -rest[2]), truth[3])
+        mag = s.mag((rest[3], -rest[4], -rest[5])) if k % self._dec_mag == 0 else None
+        baro = s.baro(self.sensor_config.home_alt_m - truth[0][2]) if k % self._dec_baro == 0 else None
+        dg, dm = self._dec_gps, self._dec_mocap
+        gps = s.gps(truth[0], truth[1]) if dg and k % dg == 0 else None
+        mocap = s.mocap(truth[0], truth[2]) if dm and k % dm == 0 else None
+        joints = s.joints(truth[7], truth[8]) if k % self._dec_joints == 0 else None
+        return _new(PlantSample, (k * self.step_us, imu, mag, baro, gps, mocap, joints, truth))
 
     # -- disturbances ---------------------------------------------------------------------------
     def set_payload_mass(self, mass_kg: float) -> None:

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import NamedTuple
+from itertools import chain, repeat
+from typing import Iterator, NamedTuple
 
 import numpy as np
 
@@ -26,6 +27,7 @@ P0_HPA = 1013.25
 T0_K = 288.15
 LAPSE_K_M = 0.0065
 BARO_EXP = G_M_S2 * 0.0289644 / (8.31446 * LAPSE_K_M)
+_new = tuple.__new__
 
 
 @dataclass(frozen=True)
@@ -110,49 +112,26 @@ class JointReading(NamedTuple):
     qdot_rad_s: tuple[float, float]
 
 
-class GaussianStream:
-    """Standard normal draws in blocks: one numpy call per 4096 numbers, not one per sample."""
-
-    __slots__ = ("_rng", "_buf", "_i", "_scale")
-
-    BLOCK = 4096
-
-    def __init__(self, rng: np.random.Generator, scale: float):
-        self._rng = rng
-        self._scale = scale
-        self._buf: list[float] = []
-        self._i = 0
-
-    def _refill(self) -> None:
-        self._buf = (self._rng.standard_normal(self.BLOCK) * self._scale).tolist()
-        self._i = 0
-
-    def draw(self) -> float:
-        if self._i >= len(self._buf):
-            self._refill()
-        v = self._buf[self._i]
-        self._i += 1
-        return v
-
-    def draw3(self) -> tuple[float, float, float]:
-        if self._i + 3 > len(self._buf):
-            self._refill()
-        i = self._i
-        self._i = i + 3
-        b = self._buf
-        return (b[i], b[i + 1], b[i + 2])
+NOISE_BLOCK = 4096  # standard normal numbers drawn per numpy call
 
 
-class _Zero:
-    """Stands in for a stream when noise is off."""
+def gaussian_scalars(rng: np.random.Generator, scale: float) -> Iterator[float]:
+    """Endless `scale`-sigma normal numbers, drawn from `rng` in blocks of NOISE_BLOCK (one numpy
+    call per block, not one per sample); `next()` on it runs in C except once per block."""
+    return chain.from_iterable((rng.standard_normal(NOISE_BLOCK) * scale).tolist() for _ in repeat(None))
 
-    __slots__ = ()
 
-    def draw(self) -> float:
-        return 0.0
+def gaussian_triples(rng: np.random.Generator, scale: float) -> Iterator[tuple[float, float, float]]:
+    """Endless (x, y, z) noise triples: each block of `gaussian_scalars`'s draws cut into
+    consecutive triples, the block's last NOISE_BLOCK % 3 numbers unused (a triple never spans two
+    blocks). A stream gives either scalars or triples, never both, so its sequence is fixed by its
+    seed alone."""
+    def blocks():
+        while True:
+            it = iter((rng.standard_normal(NOISE_BLOCK) * scale).tolist())
+            yield zip(it, it, it)
 
-    def draw3(self) -> tuple[float, float, float]:
-        return (0.0, 0.0, 0.0)
+    return chain.from_iterable(blocks())
 
 
 def pressure_hpa_at(alt_msl_m: float) -> float:
@@ -171,67 +150,77 @@ def ned_to_lat_lon(n_m: float, e_m: float, lat0_deg: float, lon0_deg: float) -> 
 
 
 class SensorSuite:
-    """Turns ideal readings (already in NED/FRD) into noisy sensor readings."""
+    """Turns ideal readings (already in NED/FRD) into noisy sensor readings.
+
+    Each sensor's noise is an endless iterator of its own stream (`gaussian_triples` or
+    `gaussian_scalars`; a constant zero one when that noise is off): every model runs at its
+    sensor's rate, the IMU's and the joints' every sensor step."""
 
     def __init__(self, config: SensorConfig, seed: int):
         self.config = config
         n = config.noise
         streams = np.random.SeedSequence(seed).spawn(12)
         rngs = [np.random.Generator(np.random.PCG64(s)) for s in streams]
+        on = n.enabled
 
-        def stream(i: int, scale: float):
-            return GaussianStream(rngs[i], scale) if n.enabled and scale > 0.0 else _Zero()
+        def triples(i: int, scale: float) -> Iterator[tuple[float, float, float]]:
+            return gaussian_triples(rngs[i], scale) if on and scale > 0.0 else repeat((0.0, 0.0, 0.0))
 
-        self._accel = stream(0, n.accel_noise_m_s2)
-        self._gyro = stream(1, n.gyro_noise_rad_s)
-        self._mag = stream(2, n.mag_noise_gauss)
-        self._baro = stream(3, n.baro_noise_hpa)
-        self._gps_pos = stream(4, n.gps_pos_noise_m)
-        self._gps_alt = stream(5, n.gps_alt_noise_m)
-        self._gps_vel = stream(6, n.gps_vel_noise_m_s)
-        self._mocap_pos = stream(7, n.mocap_pos_noise_m)
-        self._mocap_att = stream(8, n.mocap_att_noise_rad)
-        self._joint_vel = stream(9, n.joint_vel_noise_rad_s)
+        def scalars(i: int, scale: float) -> Iterator[float]:
+            return gaussian_scalars(rngs[i], scale) if on and scale > 0.0 else repeat(0.0)
+
+        self._accel = triples(0, n.accel_noise_m_s2)
+        self._gyro = triples(1, n.gyro_noise_rad_s)
+        self._mag = triples(2, n.mag_noise_gauss)
+        self._baro = scalars(3, n.baro_noise_hpa)
+        self._gps_pos = triples(4, n.gps_pos_noise_m)
+        self._gps_alt = scalars(5, n.gps_alt_noise_m)
+        self._gps_vel = triples(6, n.gps_vel_noise_m_s)
+        self._mocap_pos = triples(7, n.mocap_pos_noise_m)
+        self._mocap_att = triples(8, n.mocap_att_noise_rad)
+        self._joint_vel = scalars(9, n.joint_vel_noise_rad_s)
         bias = rngs[10]
-        if n.enabled:
+        if on:
             self.accel_bias_m_s2 = tuple((bias.standard_normal(3) * n.accel_bias_m_s2).tolist())
             self.gyro_bias_rad_s = tuple((bias.standard_normal(3) * n.gyro_bias_rad_s).tolist())
         else:
             self.accel_bias_m_s2 = (0.0, 0.0, 0.0)
             self.gyro_bias_rad_s = (0.0, 0.0, 0.0)
-        cpr = n.joint_counts_per_rev if n.enabled else 0
+        cpr = n.joint_counts_per_rev if on else 0
         self._joint_lsb_rad = 2.0 * math.pi / cpr if cpr > 0 else 0.0
 
+    # (readings built with tuple.__new__: a NamedTuple's own constructor is a Python call, and
+    # the IMU's and the joints' run every sensor step)
     def imu(self, accel_frd, gyro_frd) -> ImuReading:
-        na = self._accel.draw3()
-        ng = self._gyro.draw3()
-        ba = self.accel_bias_m_s2
-        bg = self.gyro_bias_rad_s
-        return ImuReading(
-            (accel_frd[0] + ba[0] + na[0], accel_frd[1] + ba[1] + na[1], accel_frd[2] + ba[2] + na[2]),
-            (gyro_frd[0] + bg[0] + ng[0], gyro_frd[1] + bg[1] + ng[1], gyro_frd[2] + bg[2] + ng[2]),
-        )
+        nax, nay, naz = next(self._accel)
+        ngx, ngy, ngz = next(self._gyro)
+        bax, bay, baz = self.accel_bias_m_s2
+        bgx, bgy, bgz = self.gyro_bias_rad_s
+        return _new(ImuReading, (
+            (accel_frd[0] + bax + nax, accel_frd[1] + bay + nay, accel_frd[2] + baz + naz),
+            (gyro_frd[0] + bgx + ngx, gyro_frd[1] + bgy + ngy, gyro_frd[2] + bgz + ngz),
+        ))
 
     def mag(self, mag_frd) -> MagReading:
-        nm = self._mag.draw3()
-        return MagReading((mag_frd[0] + nm[0], mag_frd[1] + nm[1], mag_frd[2] + nm[2]))
+        nx, ny, nz = next(self._mag)
+        return _new(MagReading, ((mag_frd[0] + nx, mag_frd[1] + ny, mag_frd[2] + nz),))
 
     def baro(self, alt_msl_m: float) -> BaroReading:
-        p = pressure_hpa_at(alt_msl_m) + self._baro.draw()
-        return BaroReading(p, temperature_degc_at(alt_msl_m), alt_msl_m)
+        p = pressure_hpa_at(alt_msl_m) + next(self._baro)
+        return _new(BaroReading, (p, temperature_degc_at(alt_msl_m), alt_msl_m))
 
     def gps(self, pos_ned_m, vel_ned_m_s) -> GpsReading:
         c = self.config
-        dn, de, _ = self._gps_pos.draw3()
+        dn, de, _ = next(self._gps_pos)
         lat, lon = ned_to_lat_lon(pos_ned_m[0] + dn, pos_ned_m[1] + de, c.home_lat_deg, c.home_lon_deg)
-        alt = c.home_alt_m - pos_ned_m[2] + self._gps_alt.draw()
-        nv = self._gps_vel.draw3()
-        vel = (vel_ned_m_s[0] + nv[0], vel_ned_m_s[1] + nv[1], vel_ned_m_s[2] + nv[2])
-        return GpsReading(lat, lon, alt, vel, eph_m=1.0, epv_m=1.5, fix_type=3, satellites=10)
+        alt = c.home_alt_m - pos_ned_m[2] + next(self._gps_alt)
+        nx, ny, nz = next(self._gps_vel)
+        vel = (vel_ned_m_s[0] + nx, vel_ned_m_s[1] + ny, vel_ned_m_s[2] + nz)
+        return _new(GpsReading, (lat, lon, alt, vel, 1.0, 1.5, 3, 10))  # eph 1 m, epv 1.5 m, 3D fix, 10 satellites
 
     def mocap(self, pos_ned_m, q_wxyz) -> MocapReading:
-        npos = self._mocap_pos.draw3()
-        rx, ry, rz = self._mocap_att.draw3()
+        nx, ny, nz = next(self._mocap_pos)
+        rx, ry, rz = next(self._mocap_att)
         # Small rotation error applied on the body side: q * exp(r/2).
         w, x, y, z = q_wxyz
         hx, hy, hz = 0.5 * rx, 0.5 * ry, 0.5 * rz
@@ -240,10 +229,10 @@ class SensorSuite:
         qy = y + w * hy + z * hx - x * hz
         qz = z + w * hz + x * hy - y * hx
         inv = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        return MocapReading(
-            (pos_ned_m[0] + npos[0], pos_ned_m[1] + npos[1], pos_ned_m[2] + npos[2]),
+        return _new(MocapReading, (
+            (pos_ned_m[0] + nx, pos_ned_m[1] + ny, pos_ned_m[2] + nz),
             (qw * inv, qx * inv, qy * inv, qz * inv),
-        )
+        ))
 
     def joints(self, q_rad, qdot_rad_s) -> JointReading:
         lsb = self._joint_lsb_rad
@@ -251,4 +240,5 @@ class SensorSuite:
             q = (round(q_rad[0] / lsb) * lsb, round(q_rad[1] / lsb) * lsb)
         else:
             q = (q_rad[0], q_rad[1])
-        return JointReading(q, (qdot_rad_s[0] + self._joint_vel.draw(), qdot_rad_s[1] + self._joint_vel.draw()))
+        nv = self._joint_vel
+        return _new(JointReading, (q, (qdot_rad_s[0] + next(nv), qdot_rad_s[1] + next(nv))))
