@@ -48,10 +48,12 @@ FIELDS_MAG = 0b111 << 6
 FIELDS_BARO = (1 << 9) | (1 << 11) | (1 << 12)  # abs pressure, pressure alt, temperature
 
 G_M_S2 = 9.80665
+_NAN = math.nan
 _NAN4 = (math.nan,) * 4
 _ID_ODOMETRY, _ID_GPS, _ID_JOINTS = (mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_HIL_GPS,
                                      mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE)
 _SENSOR_STREAMS = (_ID_ODOMETRY, _ID_GPS, _ID_JOINTS)
+_ID_HIL_STATE, _ID_GROUND_TRUTH = mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH
 # Every message of the per-step exchange goes through SimFrames (mavlink_dialect/simframes.py).
 _FAST_IDS = (*_SENSOR_STREAMS, mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH,
              mavlink.MAVLINK_MSG_ID_HIL_SENSOR, mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS)
@@ -117,6 +119,7 @@ class PlantLink:
         self.codec = Codec(1, SIM_COMPONENT_ID)
         self.frames = SimFrames(self.codec, _FAST_IDS)
         self._pack = {i: self.frames.packer(i) for i in _FAST_IDS if i != mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS}
+        self._pack_sensor = self._pack[mavlink.MAVLINK_MSG_ID_HIL_SENSOR]
         self.sensor_streams_off: set[int] = set()
         self.intervals_us: dict[int, int] = {}
         self._next_due_us: dict[int, int] = {}
@@ -139,56 +142,60 @@ class PlantLink:
         return True
 
     def sample_bytes(self, s: PlantSample) -> bytes:
+        # The packers take their fields positionally, in pymavlink's declared order (the field
+        # names in the comments): keyword calls cost more than the packing itself, every step.
         t = s.time_us + HIL_TIME_ORIGIN_US
         pk = self._pack
         off = self.sensor_streams_off
         out = []
         if s.mocap is not None and _ID_ODOMETRY not in off:
-            p, q = s.mocap.pos_ned_m, s.mocap.q_wxyz
-            out.append(pk[_ID_ODOMETRY](
-                time_usec=t, frame_id=mavlink.MAV_FRAME_LOCAL_NED, child_frame_id=mavlink.MAV_FRAME_BODY_FRD,
-                x=p[0], y=p[1], z=p[2], q=q, vx=math.nan, vy=math.nan, vz=math.nan,
-                rollspeed=math.nan, pitchspeed=math.nan, yawspeed=math.nan, pose_covariance=_MOCAP_POSE_COV,
-                velocity_covariance=_NAN_COV, reset_counter=0,
-                estimator_type=mavlink.MAV_ESTIMATOR_TYPE_MOCAP, quality=100))
+            (x, y, z), q = s.mocap
+            # time_usec, frame_id, child_frame_id, x, y, z, q, vx, vy, vz, rollspeed, pitchspeed, yawspeed,
+            # pose_covariance, velocity_covariance, reset_counter, estimator_type, quality
+            out.append(pk[_ID_ODOMETRY](t, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, x, y, z, q,
+                                        _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _MOCAP_POSE_COV, _NAN_COV, 0,
+                                        mavlink.MAV_ESTIMATOR_TYPE_MOCAP, 100))
         if s.gps is not None and _ID_GPS not in off:
             g = s.gps
             vn, ve, vd = g.vel_ned_m_s
             speed = math.hypot(vn, ve)
             cog = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000 if speed > 0.05 else 65535
+            # time_usec, fix_type, lat, lon, alt, eph, epv, vel, vn, ve, vd, cog, satellites_visible, id, yaw
             out.append(pk[_ID_GPS](
-                time_usec=self.gps_epoch_us + s.time_us, fix_type=g.fix_type,
-                lat=int(round(g.lat_deg * 1e7)), lon=int(round(g.lon_deg * 1e7)), alt=int(round(g.alt_msl_m * 1000)),
-                eph=int(round(g.eph_m * 100)), epv=int(round(g.epv_m * 100)), vel=int(round(speed * 100)),
-                vn=int(round(vn * 100)), ve=int(round(ve * 100)), vd=int(round(vd * 100)), cog=cog,
-                satellites_visible=g.satellites, id=0, yaw=0))
+                self.gps_epoch_us + s.time_us, g.fix_type, int(round(g.lat_deg * 1e7)), int(round(g.lon_deg * 1e7)),
+                int(round(g.alt_msl_m * 1000)), int(round(g.eph_m * 100)), int(round(g.epv_m * 100)),
+                int(round(speed * 100)), int(round(vn * 100)), int(round(ve * 100)), int(round(vd * 100)), cog,
+                g.satellites, 0, 0))
         if s.joints is not None and _ID_JOINTS not in off:
-            j = s.joints
-            out.append(pk[_ID_JOINTS](time_usec=t, joint_count=2, position=(*j.q_rad, math.nan, math.nan),
-                                      velocity=(*j.qdot_rad_s, math.nan, math.nan), effort=_NAN4))
+            (q1, q2), (qd1, qd2) = s.joints
+            # time_usec, joint_count, position, velocity, effort
+            out.append(pk[_ID_JOINTS](t, 2, (q1, q2, _NAN, _NAN), (qd1, qd2, _NAN, _NAN), _NAN4))
         tr = s.truth
-        if self._due(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, t):
-            out.append(self._hil_state_quaternion(t, tr))
-        if self._due(mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH, t):
-            out.append(pk[mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH](
-                time_usec=t, position=tr.pos_ned_m, velocity=tr.vel_ned_m_s,
-                acceleration=tr.accel_ned_m_s2, q=tr.q_wxyz, angular_velocity=tr.omega_frd_rad_s,
-                joint_position=(*tr.q_rad, math.nan, math.nan), joint_velocity=(*tr.qdot_rad_s, math.nan, math.nan)))
-        imu = s.imu
-        fields = FIELDS_ACCEL | FIELDS_GYRO
-        mag = (0.0, 0.0, 0.0)
-        pressure = pressure_alt = temperature = 0.0
-        if s.mag is not None:
-            fields |= FIELDS_MAG
-            mag = s.mag.mag_frd_gauss
-        if s.baro is not None:
+        if self.intervals_us:  # ground truth streams: only once a SET_MESSAGE_INTERVAL asked for one
+            if self._due(_ID_HIL_STATE, t):
+                out.append(self._hil_state_quaternion(t, tr))
+            if self._due(_ID_GROUND_TRUTH, t):
+                (j1, j2), (jd1, jd2) = tr.q_rad, tr.qdot_rad_s
+                # time_usec, position, velocity, acceleration, q, angular_velocity, joint_position, joint_velocity
+                out.append(pk[_ID_GROUND_TRUTH](t, tr.pos_ned_m, tr.vel_ned_m_s, tr.accel_ned_m_s2, tr.q_wxyz,
+                                                tr.omega_frd_rad_s, (j1, j2, _NAN, _NAN), (jd1, jd2, _NAN, _NAN)))
+        (ax, ay, az), (wx, wy, wz) = s.imu
+        mag, baro = s.mag, s.baro
+        if mag is None:
+            fields = FIELDS_ACCEL | FIELDS_GYRO
+            mx = my = mz = 0.0
+        else:
+            fields = FIELDS_ACCEL | FIELDS_GYRO | FIELDS_MAG
+            mx, my, mz = mag.mag_frd_gauss
+        if baro is None:
+            pressure = pressure_alt = temperature = 0.0
+        else:
             fields |= FIELDS_BARO
-            pressure, temperature, pressure_alt = s.baro.pressure_hpa, s.baro.temperature_degc, s.baro.pressure_alt_m
-        a, w = imu.accel_frd_m_s2, imu.gyro_frd_rad_s
-        out.append(pk[mavlink.MAVLINK_MSG_ID_HIL_SENSOR](
-            time_usec=t, xacc=a[0], yacc=a[1], zacc=a[2], xgyro=w[0], ygyro=w[1], zgyro=w[2],
-            xmag=mag[0], ymag=mag[1], zmag=mag[2], abs_pressure=pressure, diff_pressure=0.0,
-            pressure_alt=pressure_alt, temperature=temperature, fields_updated=fields, id=0))
+            pressure, temperature, pressure_alt = baro
+        # time_usec, xacc, yacc, zacc, xgyro, ygyro, zgyro, xmag, ymag, zmag, abs_pressure, diff_pressure,
+        # pressure_alt, temperature, fields_updated, id
+        out.append(self._pack_sensor(t, ax, ay, az, wx, wy, wz, mx, my, mz, pressure, 0.0, pressure_alt, temperature,
+                                     fields, 0))
         self.last_sample_time_usec = t
         self._tick += 1
         return b"".join(out)
@@ -199,14 +206,14 @@ class PlantLink:
         # kinematic acceleration in m/s^2 * 1000, not the spec's mG.
         ax, ay, az = tr.accel_ned_m_s2
         v = tr.vel_ned_m_s
+        w = tr.omega_frd_rad_s
         speed = int(round(math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) * 100))
-        return self._pack[mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION](
-            time_usec=t, attitude_quaternion=tr.q_wxyz, rollspeed=tr.omega_frd_rad_s[0],
-            pitchspeed=tr.omega_frd_rad_s[1], yawspeed=tr.omega_frd_rad_s[2],
-            lat=int(round(lat * 1e7)), lon=int(round(lon * 1e7)), alt=int(round((self.home[2] - tr.pos_ned_m[2]) * 1000)),
-            vx=int(round(v[0] * 100)), vy=int(round(v[1] * 100)), vz=int(round(v[2] * 100)),
-            ind_airspeed=speed, true_airspeed=speed,
-            xacc=int(round(ax * 1000)), yacc=int(round(ay * 1000)), zacc=int(round(az * 1000)))
+        # time_usec, attitude_quaternion, rollspeed, pitchspeed, yawspeed, lat, lon, alt, vx, vy, vz,
+        # ind_airspeed, true_airspeed, xacc, yacc, zacc
+        return self._pack[_ID_HIL_STATE](
+            t, tr.q_wxyz, w[0], w[1], w[2], int(round(lat * 1e7)), int(round(lon * 1e7)),
+            int(round((self.home[2] - tr.pos_ned_m[2]) * 1000)), int(round(v[0] * 100)), int(round(v[1] * 100)),
+            int(round(v[2] * 100)), speed, speed, int(round(ax * 1000)), int(round(ay * 1000)), int(round(az * 1000)))
 
     def take_outbox(self) -> bytes:
         data, self._outbox = b"".join(self._outbox), []
