@@ -216,6 +216,8 @@ class PlantLink:
             int(round(v[2] * 100)), speed, speed, int(round(ax * 1000)), int(round(ay * 1000)), int(round(az * 1000)))
 
     def take_outbox(self) -> bytes:
+        if not self._outbox:  # (the common case: the server asks after every message it receives)
+            return b""
         data, self._outbox = b"".join(self._outbox), []
         return data
 

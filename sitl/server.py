@@ -310,101 +310,137 @@ class PlantServer:
         try:
             if wait_first and not self._await_hello(conn, sel):
                 return
-            wall0 = time.perf_counter()
-            sim0_us = plant.time_us
+            # Everything a step reads that cannot change within a connection, bound once: the
+            # step's own work (sample, pack, wait, apply, advance) is the lockstep critical path,
+            # so a flight without faults, servo bus, recording or viewer pays for none of them.
+            perf = time.perf_counter
+            select_, recv, send = sel.select, conn.recv, self._send
+            stats, waiter = self.stats, self.wait
+            faults = self.faults if self.faults else None
             bus = self.servo_bus
-            faults = self.faults
+            timeout_s = cfg.lockstep_timeout_s
+            record = cfg.record_path is not None
+            log_period_us = self._log_period_us
+            duration_us = None if cfg.duration_s is None else int(round(cfg.duration_s * 1e6))
+            speed = cfg.speed_factor
+            wall0 = perf()
+            sim0_us = plant.time_us
             while not self._stop:
-                if faults:
+                if faults is not None:
                     faults.before_sample(plant, plant.time_us)
                     while faults.log:
                         self.log(f"simulator: {faults.log.pop(0)[1]}")
                 s = plant.sample()
-                if faults:
+                if faults is not None:
                     s = faults.sample(s)
                 if bus is not None:  # the joints are the servos': on the bus, not in the HIL stream
                     bus.publish(s.time_us + HIL_TIME_ORIGIN_US, s.truth.q_rad, s.truth.qdot_rad_s)
                     s = s._replace(joints=None)
-                if not self._send(conn, link.sample_bytes(s)):
+                if not send(conn, link.sample_bytes(s)):
                     return
                 expected = link.last_sample_time_usec
                 lockstep = link.got_first_actuator or wait_first
-                t_wait = time.perf_counter()
+                t_wait = perf()
+                # no deadline while waiting for the first reply (wait-first); a freewheel step
+                # only looks at what has arrived (deadline now)
                 deadline = None if (wait_first and not link.got_first_actuator) else (
-                    t_wait + cfg.lockstep_timeout_s if lockstep else t_wait)
+                    t_wait + timeout_s if lockstep else t_wait)
                 matched = False
-                window = self.wait.window_s() if lockstep else 0.0
+                window = waiter.window_s() if lockstep else 0.0
                 spin_until = t_wait + window
                 spinning = window > 0.0
                 while True:
-                    timeout = None if deadline is None else max(0.0, deadline - time.perf_counter())
-                    if timeout is None:
-                        timeout = 0.2  # wait-first: poll so a stop request is seen
-                    if spinning and time.perf_counter() >= spin_until:
-                        spinning = False
-                        self.wait.spun(False)
-                    if spinning or sel.select(timeout):
+                    if spinning:  # poll the socket without sleeping, until the window ends
+                        if perf() >= spin_until:
+                            spinning = False
+                            waiter.spun(False)
+                            continue
                         try:
-                            data = conn.recv(65536)
+                            data = recv(65536)
                         except (BlockingIOError, InterruptedError):
                             data = None
                         except OSError:
                             return
-                        if data == b"":
-                            return
-                        if data:
-                            for cmd in link.receive(data):
-                                self.held_rotor, self.held_tau = cmd.rotor_cmd, cmd.joint_tau_nm
-                                if cmd.time_usec == expected:
-                                    matched = True
-                            out = link.take_outbox()
-                            if out and not self._send(conn, out):
+                    else:
+                        if deadline is None:
+                            timeout = 0.2  # wait-first: poll so a stop request is seen
+                        else:
+                            timeout = deadline - perf()
+                            if timeout < 0.0:
+                                timeout = 0.0
+                        data = None
+                        if select_(timeout):
+                            try:
+                                data = recv(65536)
+                            except (BlockingIOError, InterruptedError):
+                                pass
+                            except OSError:
                                 return
+                    if data is not None:
+                        if not data:
+                            return  # the client closed the connection
+                        for cmd in link.receive(data):
+                            self.held_rotor, self.held_tau = cmd.rotor_cmd, cmd.joint_tau_nm
+                            if cmd.time_usec == expected:
+                                matched = True
+                        out = link.take_outbox()
+                        if out and not send(conn, out):
+                            return
                     if matched or self._stop:
                         if spinning:
-                            self.wait.spun(True)
+                            waiter.spun(True)
                         break
-                    if deadline is not None and time.perf_counter() >= deadline:
+                    if deadline is not None and perf() >= deadline:
                         break
                 if self._stop:
                     return
-                waited = time.perf_counter() - t_wait
                 if lockstep:
-                    self.stats.max_reply_wait_s = max(self.stats.max_reply_wait_s, waited)
-                    self.stats.reply_wait_total_s += waited
+                    waited = perf() - t_wait
+                    if waited > stats.max_reply_wait_s:
+                        stats.max_reply_wait_s = waited
+                    stats.reply_wait_total_s += waited
                     if not matched:
-                        self.stats.lockstep_misses += 1
-                        if self.stats.lockstep_misses in (1, 10, 100) or self.stats.lockstep_misses % 1000 == 0:
-                            self.log(f"simulator: no actuator reply within {cfg.lockstep_timeout_s:.3f} s "
-                                     f"({self.stats.lockstep_misses} misses so far); stepping with the last commands")
+                        stats.lockstep_misses += 1
+                        if stats.lockstep_misses in (1, 10, 100) or stats.lockstep_misses % 1000 == 0:
+                            self.log(f"simulator: no actuator reply within {timeout_s:.3f} s "
+                                     f"({stats.lockstep_misses} misses so far); stepping with the last commands")
                 else:
-                    self.stats.freewheel_steps += 1
-                if self._flight_start_us is None and link.got_first_actuator:
-                    self._flight_start_us = s.time_us
-                    self._flight_start_wall = time.perf_counter()
-                if self._flight_start_us is not None and cfg.record_path is not None \
-                        and s.time_us % self._log_period_us == 0:
-                    self._rows.append(plant_row(s.time_us + HIL_TIME_ORIGIN_US, s.truth))  # the clock the autopilot sees
-                if self._flight_start_us is not None and cfg.duration_s is not None and \
-                        s.time_us - self._flight_start_us >= int(round(cfg.duration_s * 1e6)):
-                    self.log(f"simulator: {cfg.duration_s:g} s of flight simulated, stopping")
-                    self._stop = True
-                    return
-                tau = self.held_tau
-                if bus is not None:
-                    bus.wait_command(cfg.lockstep_timeout_s)
-                    tau = bus.torques_nm()
-                plant.apply(*faults.actuators(plant.time_us, self.held_rotor, tau))
+                    stats.freewheel_steps += 1
+                t_us = s.time_us
+                flight_start_us = self._flight_start_us
+                if flight_start_us is None and link.got_first_actuator:
+                    self._flight_start_us = flight_start_us = t_us
+                    self._flight_start_wall = perf()
+                if flight_start_us is not None:
+                    if record and t_us % log_period_us == 0:
+                        self._rows.append(plant_row(t_us + HIL_TIME_ORIGIN_US, s.truth))  # the clock the autopilot sees
+                    if duration_us is not None and t_us - flight_start_us >= duration_us:
+                        self.log(f"simulator: {cfg.duration_s:g} s of flight simulated, stopping")
+                        self._stop = True
+                        return
+                if faults is None and bus is None:
+                    plant.apply(self.held_rotor, self.held_tau)
+                else:
+                    tau = self.held_tau
+                    if bus is not None:
+                        bus.wait_command(timeout_s)
+                        tau = bus.torques_nm()
+                    if faults is not None:
+                        plant.apply(*faults.actuators(plant.time_us, self.held_rotor, tau))
+                    else:
+                        plant.apply(self.held_rotor, tau)
                 plant.advance()
-                self.stats.steps += 1
+                stats.steps += 1
                 if self._viewer is not None:
-                    now = time.perf_counter()
+                    now = perf()
                     if now - last_view > 1 / 60:
                         if not self._viewer.is_running():
                             self._stop = True
                         self._viewer.sync()
                         last_view = now
-                pace = cfg.speed_factor if cfg.speed_factor > 0 else (0.0 if link.got_first_actuator else 1.0)
+                # pacing: speed 0 (lockstep-max) runs as fast as the replies come, but real time
+                # while freewheeling before the first reply
+                pace = speed if speed > 0 else (0.0 if link.got_first_actuator else 1.0)
                 if pace > 0:
                     sleep_until(wall0 + (plant.time_us - sim0_us) * 1e-6 / pace, cfg.pace_spin_s)
         finally:
