@@ -51,22 +51,23 @@ class _Layout:
         wire_of = msgtype.orders  # declared field k is wire field wire_of[k]
         declared_of = {w: k for k, w in enumerate(wire_of)}
         args = [n if not keyword.iskeyword(n) else f"{n}_" for n in names]
-        # pack(declared fields) -> payload bytes, arrays spread in wire order
+        # SimFrames.packer's parameters (the declared fields) and its payload's struct arguments
+        # (the same fields in wire order, arrays spread)
         spread = []
         for w in range(len(lengths)):
             a = args[declared_of[w]]
             spread.append(a if lengths[w] == 1 else f"*{a}")
-        src = f"def pack({', '.join(args)}, _p=_s.pack):\n    return _p({', '.join(spread)})\n"
+        self.params, self.spread = ", ".join(args), ", ".join(spread)
         # unpack(payload tuple) -> declared fields (arrays as tuples)
         parts = []
         for k in range(len(names)):
             w = wire_of[k]
             parts.append(f"t[{starts[w]}]" if lengths[w] == 1 else f"t[{starts[w]}:{starts[w] + lengths[w]}]")
-        src += f"def fields(t):\n    return ({', '.join(parts)},)\n"
+        src = f"def fields(t):\n    return ({', '.join(parts)},)\n"
         # make(payload tuple, sysid, compid) -> the message tuple, built without namedtuple's
         # keyword-handling constructor (tuple.__new__ directly: this runs thousands of times a second)
         src += f"def make(t, s, c):\n    return _new(_M, ({', '.join(parts)}, s, c))\n"
-        ns: dict[str, Any] = {"_s": msgtype.unpacker, "_new": tuple.__new__}
+        ns: dict[str, Any] = {"_new": tuple.__new__}
         # the sender's ids ride along as two trailing fields (a tuple subclass has no other room)
         base = namedtuple(self.name.title().replace("_", ""), [*args, "src_system_", "src_component_"])  # noqa: PYI024
         msg_id_, name_ = msg_id, self.name
@@ -90,7 +91,6 @@ class _Layout:
         self.message = Message
         ns["_M"] = Message
         exec(src, ns)  # noqa: S102 - the source is built from the generated field tables only
-        self.pack_payload: Callable[..., bytes] = ns["pack"]
         self.fields: Callable[[tuple], tuple] = ns["fields"]
         self.make: Callable[[tuple, int, int], tuple] = ns["make"]
         # zero bytes that restore a payload MAVLink 2 truncated to `n` bytes
@@ -109,28 +109,29 @@ class SimFrames:
         self.fast_parsed = 0
 
     def packer(self, msg_id: int) -> Callable[..., bytes]:
-        """A function of the message's fields (pymavlink's names and order) returning its frame."""
+        """A function of the message's fields (pymavlink's names and order, by position or by name)
+        returning its frame: payload, header and CRC in that one function (compiled from the layout:
+        no forwarding of *args/**kwargs to a payload packer, every frame of every step)."""
         lay = self._layouts[msg_id]
-        pack_payload, extra, codec = lay.pack_payload, lay.extra, self.codec
-        mav = codec.mav
-        msg_class = mavlink.mavlink_map[msg_id]
-        id_lo, id_hi = msg_id & 0xFFFF, msg_id >> 16
-        header, crc_pack = _HEADER.pack, _CRC.pack
-
-        def pack(*args, **kwargs) -> bytes:
-            if mav.signing.sign_outgoing:  # the Codec signs: let it build the frame
-                return codec.pack(msg_class(*args, **kwargs))
-            payload = pack_payload(*args, **kwargs).rstrip(b"\0") or b"\0"  # MAVLink 2 drops trailing zeros
-            seq = mav.seq
-            body = header(len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, id_lo, id_hi) + payload
-            frame = b"\xfd" + body + crc_pack(frame_crc(body, extra))
-            mav.seq = (seq + 1) % 256
-            codec.packets_sent += 1
-            codec.bytes_sent += len(frame)
-            self.fast_packed += 1
-            return frame
-
-        return pack
+        ns: dict[str, Any] = {"_p": lay.struct.pack, "_mav": self.codec.mav, "_codec": self.codec, "_frames": self,
+                              "_cls": mavlink.mavlink_map[msg_id], "_header": _HEADER.pack, "_crc_pack": _CRC.pack,
+                              "_crc": frame_crc, "_extra": lay.extra}
+        src = (f"def pack({lay.params}):\n"
+               "    mav = _mav\n"
+               "    if mav.signing.sign_outgoing:  # the Codec signs: let it build the frame\n"
+               f"        return _codec.pack(_cls({lay.params}))\n"
+               f"    payload = _p({lay.spread}).rstrip(b'\\0') or b'\\0'  # MAVLink 2 drops trailing zeros\n"
+               "    seq = mav.seq\n"
+               f"    body = _header(len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, {msg_id & 0xFFFF}, "
+               f"{msg_id >> 16}) + payload\n"
+               "    frame = b'\\xfd' + body + _crc_pack(_crc(body, _extra))\n"
+               "    mav.seq = (seq + 1) % 256\n"
+               "    _codec.packets_sent += 1\n"
+               "    _codec.bytes_sent += len(frame)\n"
+               "    _frames.fast_packed += 1\n"
+               "    return frame\n")
+        exec(src, ns)  # noqa: S102 - the source is built from the generated field tables only
+        return ns["pack"]
 
     def parse(self, data: bytes) -> list:
         """Messages completed by `data`, in order: fast types as their named tuples, the rest as

@@ -49,10 +49,12 @@ FIELDS_BARO = (1 << 9) | (1 << 11) | (1 << 12)  # abs pressure, pressure alt, te
 
 G_M_S2 = 9.80665
 _NAN = math.nan
+_new = tuple.__new__
 _NAN4 = (math.nan,) * 4
 _ID_ODOMETRY, _ID_GPS, _ID_JOINTS = (mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_HIL_GPS,
                                      mavlink.MAVLINK_MSG_ID_ARM_JOINT_STATE)
 _SENSOR_STREAMS = (_ID_ODOMETRY, _ID_GPS, _ID_JOINTS)
+_ID_ACTUATORS = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 _ID_HIL_STATE, _ID_GROUND_TRUTH = mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH
 # Every message of the per-step exchange goes through SimFrames (mavlink_dialect/simframes.py).
 _FAST_IDS = (*_SENSOR_STREAMS, mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_SIM_GROUND_TRUTH,
@@ -73,7 +75,7 @@ def decode_actuators(msg, servo_torque_max_nm: float) -> ActuatorCommand:
     """Rotors 0..1 (0 when disarmed), servo torques -1..1 of full scale; NaN -> 0 (rotor) or no torque.
     Unrolled over ROTOR_CHANNELS (0-3) and JOINT_CHANNELS (4, 5): this runs every lockstep step."""
     c = msg.controls
-    armed = bool(msg.mode & MODE_FLAG_ARMED)
+    armed = (msg.mode & MODE_FLAG_ARMED) != 0
     if armed:
         u0, u1, u2, u3 = c[0], c[1], c[2], c[3]
         rotors = (0.0 if not u0 > 0.0 else (1.0 if u0 > 1.0 else u0), 0.0 if not u1 > 0.0 else (1.0 if u1 > 1.0 else u1),
@@ -83,7 +85,8 @@ def decode_actuators(msg, servo_torque_max_nm: float) -> ActuatorCommand:
     t0, t1 = c[4], c[5]
     tau = ((-1.0 if t0 < -1.0 else (1.0 if t0 > 1.0 else t0)) * servo_torque_max_nm if t0 == t0 else 0.0,
            (-1.0 if t1 < -1.0 else (1.0 if t1 > 1.0 else t1)) * servo_torque_max_nm if t1 == t1 else 0.0)
-    return ActuatorCommand(msg.time_usec, rotors, tau, armed, bool(msg.flags & FLAG_LOCKSTEP))
+    # (tuple.__new__: a NamedTuple's own constructor is a Python call)
+    return _new(ActuatorCommand, (msg.time_usec, rotors, tau, armed, (msg.flags & FLAG_LOCKSTEP) != 0))
 
 
 @dataclass
@@ -228,11 +231,12 @@ class PlantLink:
         cmds = []
         for msg in self.frames.parse(data):
             mid = msg.get_msgId()
-            if mid == mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
+            if mid == _ID_ACTUATORS:
                 cmd = decode_actuators(msg, self.servo_torque_max_nm)
-                self.stats.actuator_msgs += 1
-                if cmd.time_usec != self.last_sample_time_usec:
-                    self.stats.stale_actuator_msgs += 1
+                stats = self.stats
+                stats.actuator_msgs += 1
+                if cmd[0] != self.last_sample_time_usec:  # (time_usec)
+                    stats.stale_actuator_msgs += 1
                 self.got_first_actuator = True
                 cmds.append(cmd)
             elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
