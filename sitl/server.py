@@ -472,7 +472,15 @@ class PlantServer:
         return not self._stop
 
     def _send(self, conn: socket.socket, data: bytes) -> bool:
-        view = memoryview(data)
+        try:  # a step's frames fit in the socket buffer: one send, no memoryview
+            n = conn.send(data)
+            if n == len(data):
+                return True
+        except (BlockingIOError, InterruptedError):
+            n = 0
+        except OSError:
+            return False
+        view = memoryview(data)[n:]
         while view:
             try:
                 n = conn.send(view)
