@@ -206,8 +206,9 @@ class PlantLink:
     def _hil_state_quaternion(self, t: int, tr) -> bytes:
         lat, lon = ned_to_lat_lon(tr.pos_ned_m[0], tr.pos_ned_m[1], self.home[0], self.home[1])
         # Accelerations as Gazebo sends them and PX4 reads them (it divides by 1000): the NED
-        # kinematic acceleration in m/s^2 * 1000, not the spec's mG.
-        ax, ay, az = tr.accel_ned_m_s2
+        # kinematic acceleration in m/s^2 * 1000, not the spec's mG; int16 carries +-32.767 m/s^2,
+        # so a harder impact (a crash) is sent saturated rather than failing the step.
+        ax, ay, az = (max(-32.768, min(32.767, a)) for a in tr.accel_ned_m_s2)
         v = tr.vel_ned_m_s
         w = tr.omega_frd_rad_s
         speed = int(round(math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) * 100))

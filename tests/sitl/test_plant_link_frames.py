@@ -95,3 +95,16 @@ def test_every_frame_of_every_stream_is_pymavlinks_byte_for_byte():
                     M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, M.MAVLINK_MSG_ID_SIM_GROUND_TRUTH,
                     M.MAVLINK_MSG_ID_HIL_SENSOR}
     assert link.codec.stats()["packets_sent"] == ref.stats()["packets_sent"]
+
+
+def test_hil_state_quaternion_saturates_an_acceleration_beyond_int16():
+    """A crash's impact (over 3.3 g) does not fit HIL_STATE_QUATERNION's int16 mm/s^2-like fields:
+    it is sent at the field's limit, with the sign kept, and the step goes on."""
+    plant = Plant("paper", seed=0)
+    link = PlantLink(plant.servo_torque_max_nm, plant.step_us)
+    link.intervals_us[M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION] = 1
+    s = plant.sample()
+    s = s._replace(truth=s.truth._replace(accel_ned_m_s2=(-80.0, 12.5, 400.0)))
+    (hsq,) = [m for m in Codec(2, 0).parse(link.sample_bytes(s))
+              if m.get_msgId() == M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION]
+    assert (hsq.xacc, hsq.yacc, hsq.zacc) == (-32768, 12500, 32767)
