@@ -70,7 +70,8 @@ def main_command(
     wait_first_actuator: Annotated[bool, typer.Option("--wait-first-actuator",
                                                       help="Do not step before the first reply.")] = False,
     lockstep_timeout: Annotated[float, typer.Option(help="Wall seconds to wait for each reply.")] = 0.5,
-    pace_spin_ms: Annotated[float, typer.Option(help="Real-time pacing: spin this long before a step.")] = 1.5,
+    pace_spin_ms: Annotated[float, typer.Option(help="Real-time pacing: spin this long before a step (the rest "
+                                                      "of the wait sleeps).")] = 0.3,
     serial: Annotated[str | None, typer.Option("--serial", help="Serve a serial port (HITL): DEVICE[:BAUD].")] = None,
     servo_bus: Annotated[Path | None, typer.Option(help="Put the arm's servos on a Dynamixel bus: a "
                                                         "pseudo-terminal linked at this path.")] = None,

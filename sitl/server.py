@@ -70,7 +70,11 @@ class ServerConfig:
     lockstep_timeout_s: float = 0.5
     wait_policy: str = "adaptive"  # lockstep: how to wait for the reply (mavlink_dialect/lockstep.py)
     spin_s: float = 200e-6  # the longest spin for a reply before sleeping in select
-    pace_spin_s: float = 0.0015  # real-time pacing: spin (not sleep) this long before each step
+    # Real-time pacing: spin (not sleep) this long before each step. 0.3 ms covers the median
+    # oversleep of a short sleep here (about 90 us, p90 160 us); at 1.5 ms the plant spun three
+    # quarters of every 2 ms step (81 % of a CPU against 23 %, and the autopilot's attitude period
+    # p99 4.80 against 4.46 ms next to it on a 2-core machine, tuned_estimated at --speed-factor 1).
+    pace_spin_s: float = 0.0003
     wait_first_actuator: bool = False
     duration_s: float | None = None  # stop after this much flight time (from the first reply)
     record_path: Path | None = None
@@ -204,7 +208,7 @@ class ServerStats:
     reply_waits_s: list[float] = field(default_factory=list)
 
 
-def sleep_until(deadline: float, spin_s: float = 0.0015) -> None:
+def sleep_until(deadline: float, spin_s: float = 0.0003) -> None:
     """Sleep to a perf_counter deadline: a coarse sleep to `spin_s` before it (the kernel may
     oversleep by a fraction of a millisecond), then a spin for microsecond accuracy."""
     while True:
