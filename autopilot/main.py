@@ -31,6 +31,7 @@ computers; a companion's router serves the ground links instead).
 from __future__ import annotations
 
 import math
+import select
 import signal
 import socket
 import sys
@@ -431,11 +432,23 @@ def fly(uri, params: ParamStore, state: str, targets, start_in_air: bool, durati
 
     budgets = {id(lk): RxBudget(ground_rx_share) for lk, _, _ in links}
 
+    ground_socks = [sock for _, sock, _ in links]
+
     def service_ground(now_us: int, silent: bool = False, heartbeat: bool = True) -> None:
+        # One select over every ground socket, then recv only where a datagram waits: an empty
+        # socket's recv costs a raised BlockingIOError (and the budget's two CPU-clock reads),
+        # which per link and poll was most of this function in lockstep.
+        try:
+            readable = select.select(ground_socks, (), (), 0)[0] if ground_socks else ()
+        except (OSError, ValueError):  # a closed socket: try them all, as before
+            readable = ground_socks
         for link, sock, remote in links:
             budget = budgets[id(link)]
             budget.refill()
+            ready = sock in readable
             while budget.left():
+                if not ready:
+                    break
                 try:
                     data = budget.charge(sock.recv, 65536)
                 except (BlockingIOError, InterruptedError):
