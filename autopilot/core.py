@@ -52,6 +52,7 @@ from autopilot.topics import (
     TrajectorySetpoint,
 )
 
+_new_tuple = tuple.__new__  # a NamedTuple from a ready tuple, without its keyword-handling __new__ (per sample)
 STATE_SOURCES = ("estimated", "truth")
 JERK_LP_S = 0.1  # time constant of the body reference's jerk trend (tilt-rate feed-forward)
 YAW_ROOM_SHARE = 0.95  # of the yaw torque the rotors have left, what a saturating yaw demand is cut to
@@ -530,9 +531,10 @@ class FlightCore:
 
     def on_joints(self, time_us: int, q_rad, qdot_rad_s) -> None:
         self._joints_monitor.update(time_us, (q_rad, qdot_rad_s))
-        self.bus.joints = JointState(time_us, (q_rad[0], q_rad[1]), (qdot_rad_s[0], qdot_rad_s[1]))
+        q = (q_rad[0], q_rad[1])
+        self.bus.joints = _new_tuple(JointState, (time_us, q, (qdot_rad_s[0], qdot_rad_s[1])))  # every sample
         if not self.armed and self.joint.hold_q is None:  # switched on: the servos hold where the arm is
-            self.joint.hold_q = (q_rad[0], q_rad[1])
+            self.joint.hold_q = q
 
     def on_truth(self, time_us: int, pos_ned_m, vel_ned_m_s, acc_ned_m_s2, q_wxyz, omega_frd_rad_s) -> None:
         if self._truth_state:

@@ -114,6 +114,12 @@ def bad_odometry(m) -> str | None:
 
 
 def bad_joints(position, velocity) -> str | None:
+    if len(position) == 2 and len(velocity) == 2:
+        q0, q1 = position
+        v0, v1 = velocity
+        lq, lv = JOINT_Q_MAX_RAD, JOINT_QDOT_MAX_RAD_S
+        if -lq <= q0 <= lq and -lq <= q1 <= lq and -lv <= v0 <= lv and -lv <= v1 <= lv:
+            return None  # the good path (every step): one comparison chain, false for NaN and Inf
     return (_bad_vector("joint position", position, JOINT_Q_MAX_RAD)
             or _bad_vector("joint velocity", velocity, JOINT_QDOT_MAX_RAD_S))
 
@@ -124,9 +130,23 @@ def _within3(v, limit: float) -> bool:
 
 
 def bad_ground_truth(m) -> str | None:
-    p, v, a, q, w = m.position, m.velocity, m.acceleration, m.q, m.angular_velocity
-    if _within3(p, TRUTH_POS_MAX_M) and _within3(v, 1e4) and _within3(a, 1e5) and _within3(w, 1e3):
-        return bad_quaternion("q", q)  # the good path: no per-value loop (the checks below say what failed)
+    return bad_ground_truth_values(m.position, m.velocity, m.acceleration, m.q, m.angular_velocity)
+
+
+def bad_ground_truth_values(p, v, a, q, w) -> str | None:
+    """SIM_GROUND_TRUTH's vectors as the sim link hands them on (position, velocity,
+    acceleration, quaternion, angular velocity)."""
+    p0, p1, p2 = p
+    v0, v1, v2 = v
+    a0, a1, a2 = a
+    w0, w1, w2 = w
+    qw, qx, qy, qz = q
+    n2 = qw * qw + qx * qx + qy * qy + qz * qz
+    lp = TRUTH_POS_MAX_M
+    if -lp <= p0 <= lp and -lp <= p1 <= lp and -lp <= p2 <= lp and -1e4 <= v0 <= 1e4 and -1e4 <= v1 <= 1e4 \
+            and -1e4 <= v2 <= 1e4 and -1e5 <= a0 <= 1e5 and -1e5 <= a1 <= 1e5 and -1e5 <= a2 <= 1e5 \
+            and -1e3 <= w0 <= 1e3 and -1e3 <= w1 <= 1e3 and -1e3 <= w2 <= 1e3 and _QUAT_NORM2[0] <= n2 <= _QUAT_NORM2[1]:
+        return None  # the good path: one comparison chain, false for NaN and Inf (the checks below say what failed)
     return (_bad_vector("position", p, TRUTH_POS_MAX_M)
             or _bad_vector("velocity", v, 1e4) or _bad_vector("acceleration", a, 1e5)
             or bad_quaternion("q", q) or _bad_vector("angular velocity", w, 1e3))

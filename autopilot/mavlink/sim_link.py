@@ -261,7 +261,10 @@ class SimLink:
 
     def _ground_truth(self, msg, t: int) -> None:
         self._dialect_seen = True
-        bad = hil_checks.bad_ground_truth(msg)
+        # the tuples the core keeps, built once and checked as they are handed on
+        pos, vel, acc, q, omega = (tuple(msg.position), tuple(msg.velocity), tuple(msg.acceleration), tuple(msg.q),
+                                   tuple(msg.angular_velocity))
+        bad = hil_checks.bad_ground_truth_values(pos, vel, acc, q, omega)
         if bad:
             self._reject("SIM_GROUND_TRUTH", bad)
             return
@@ -270,17 +273,17 @@ class SimLink:
             self._truth_precise = True
             self._pending.append(self._set_interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, -1))
         core = self.core
-        core.on_truth(t, tuple(msg.position), tuple(msg.velocity), tuple(msg.acceleration), tuple(msg.q),
-                      tuple(msg.angular_velocity))
+        core.on_truth(t, pos, vel, acc, q, omega)
         if self.want_truth and self.joints:
             jq, jv = msg.joint_position, msg.joint_velocity
             q0, q1 = jq[0], jq[1]
             if math.isfinite(q0) and math.isfinite(q1):  # NaN: no arm
-                bad = hil_checks.bad_joints(jq[:2], jv[:2])
+                jq, jv = (q0, q1), (jv[0], jv[1])
+                bad = hil_checks.bad_joints(jq, jv)
                 if bad:
                     self._reject("SIM_GROUND_TRUTH", bad, core.sensors.joints)
                 else:
-                    core.on_joints(t, (q0, q1), (jv[0], jv[1]))
+                    core.on_joints(t, jq, jv)
 
     def _hil_state_quaternion(self, msg, t: int) -> None:
         if not self._truth_precise:
