@@ -252,12 +252,14 @@ class SimLink:
     def _arm_joint_state(self, msg, t: int) -> None:
         self._dialect_seen = True
         if not self.want_truth and msg.joint_count >= 2:
-            bad = hil_checks.bad_joints(msg.position[:2], msg.velocity[:2])
+            p, v = msg.position, msg.velocity
+            q_rad, qdot_rad_s = (p[0], p[1]), (v[0], v[1])  # the pairs checked are the pairs handed on
+            bad = hil_checks.bad_joints(q_rad, qdot_rad_s)
             if bad:
                 self._reject("ARM_JOINT_STATE", bad, self.core.sensors.joints)
                 return
             self.stats.joints += 1
-            self.core.on_joints(t, tuple(msg.position[:2]), tuple(msg.velocity[:2]))
+            self.core.on_joints(t, q_rad, qdot_rad_s)
 
     def _ground_truth(self, msg, t: int) -> None:
         self._dialect_seen = True

@@ -307,8 +307,15 @@ class Telemetry:
         return M.MAVLink_system_time_message(time_unix_usec=self.v.unix_time_us(now_us), time_boot_ms=self._ms(now_us))
 
     # -- state -------------------------------------------------------------------------------
+    def _attitude(self):
+        """The full state where there is one (it carries the attitude estimate's fields, and
+        reading them from it builds nothing), else the attitude-only estimate."""
+        core = self.v.core
+        st = core.bus.state
+        return st if st is not None else core.attitude_estimate()
+
     def attitude(self, now_us: int):
-        st = self.v.core.attitude_estimate()  # also before a position estimate exists
+        st = self._attitude()  # also before a position estimate exists
         if st is None:
             return None
         w = st.omega_frd_rad_s
@@ -316,7 +323,7 @@ class Telemetry:
                                           yaw=st.yaw_rad, rollspeed=w[0], pitchspeed=w[1], yawspeed=w[2])
 
     def attitude_quaternion(self, now_us: int):
-        st = self.v.core.attitude_estimate()
+        st = self._attitude()
         if st is None:
             return None
         w = st.omega_frd_rad_s
