@@ -203,8 +203,10 @@ class ServerStats:
     lockstep_misses: int = 0
     freewheel_steps: int = 0
     disconnects: int = 0
+    # lockstep waits once a reply has come (the wait for the first one is the flight stack's start-up)
     max_reply_wait_s: float = 0.0
-    reply_wait_total_s: float = 0.0  # lockstep: wall time spent waiting for replies, summed
+    reply_wait_total_s: float = 0.0  # wall time spent in those waits, summed
+    in_flight_waits: int = 0
     reply_waits_s: list[float] = field(default_factory=list)
 
 
@@ -343,7 +345,8 @@ class PlantServer:
                 if not send(conn, link.sample_bytes(s)):
                     return
                 expected = link.last_sample_time_usec
-                lockstep = link.got_first_actuator or wait_first
+                in_flight = link.got_first_actuator
+                lockstep = in_flight or wait_first
                 t_wait = perf()
                 # no deadline while waiting for the first reply (wait-first); a freewheel step
                 # only looks at what has arrived (deadline now)
@@ -399,10 +402,12 @@ class PlantServer:
                 if self._stop:
                     return
                 if lockstep:
-                    waited = perf() - t_wait
-                    if waited > stats.max_reply_wait_s:
-                        stats.max_reply_wait_s = waited
-                    stats.reply_wait_total_s += waited
+                    if in_flight:
+                        waited = perf() - t_wait
+                        if waited > stats.max_reply_wait_s:
+                            stats.max_reply_wait_s = waited
+                        stats.reply_wait_total_s += waited
+                        stats.in_flight_waits += 1
                     if not matched:
                         stats.lockstep_misses += 1
                         if stats.lockstep_misses in (1, 10, 100) or stats.lockstep_misses % 1000 == 0:
@@ -514,7 +519,8 @@ class PlantServer:
     def summary(self) -> str:
         st = self.stats
         rtf = self.flight_rtf()
-        wait = f"mean reply wait {st.reply_wait_total_s / st.steps * 1e6:.0f} us, " if st.steps else ""
+        wait = f"mean reply wait {st.reply_wait_total_s / st.in_flight_waits * 1e6:.0f} us, " \
+            if st.in_flight_waits else ""
         return (f"simulator: {'%.1fx real time in flight, ' % rtf if rtf else ''}{wait}{st.steps} steps, {st.connections} connection(s), {st.lockstep_misses} lockstep "
                 f"misses, {st.freewheel_steps} freewheel steps, {self.link.bad_frames} bad frames skipped, "
                 f"{self.link.stats.stale_actuator_msgs} stale replies; {self.wait.summary()}")

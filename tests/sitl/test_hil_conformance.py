@@ -585,6 +585,9 @@ def test_full_thrust_climbs(make_server):
         acc_z = np.mean([m.zacc for m in sensors(climb)[20:]])
         assert acc_z == pytest.approx(-4 * 10.35 / srv.plant.total_mass_kg, abs=0.5)
         assert srv.server.link.stats.stale_actuator_msgs <= 1
+        # the reply-wait figures count the lockstep waits, not the wait for the first reply
+        st = srv.server.stats
+        assert st.in_flight_waits > 100 and st.steps - st.in_flight_waits <= 1
     finally:
         c.close()
 
