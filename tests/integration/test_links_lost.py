@@ -9,8 +9,6 @@ disarmed, a new estimate, no attitude failure, arming possible again.
 
 from __future__ import annotations
 
-import math
-import os
 import signal
 import subprocess
 import sys
@@ -19,58 +17,12 @@ from pathlib import Path
 
 import pytest
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
-
-from mavlink_dialect import mavlink as M, register_with_mavutil  # noqa: E402
-
-from test_lockstep_across_processes import free_instance, stop  # noqa: E402
+from ground_station import ARMED, Gcs
+from mavlink_dialect import mavlink as M
+from test_lockstep_across_processes import free_instance, stop
 
 pytestmark = pytest.mark.timeout(120)
 REPO = Path(__file__).resolve().parents[2]
-ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED
-
-
-class Gcs:
-    def __init__(self, instance: int):
-        register_with_mavutil()
-        self.sysid = instance + 1
-        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + instance}", dialect="aerial_manipulation",
-                                               source_system=245, source_component=190)
-        self.heartbeats: list[tuple[float, object]] = []  # (wall time, HEARTBEAT)
-        self.texts: list[str] = []
-        self.last: dict[str, object] = {}
-
-    def recv(self, timeout_s: float):
-        m = self.conn.recv_match(blocking=True, timeout=timeout_s)
-        if m is None or m.get_srcSystem() != self.sysid:
-            return None
-        t = m.get_type()
-        self.last[t] = m
-        if t == "HEARTBEAT":
-            self.heartbeats.append((time.monotonic(), m))
-        elif t == "STATUSTEXT":
-            self.texts.append(m.text)
-        return m
-
-    def until(self, cond, timeout_s: float, what: str):
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            self.recv(0.2)
-            if cond():
-                return
-        raise AssertionError(f"{what} not seen within {timeout_s} s; texts {self.texts[-8:]}")
-
-    def command(self, cmd: int, *p: float) -> int | None:
-        p = list(p) + [math.nan] * (7 - len(p))
-        for _ in range(5):
-            self.conn.mav.command_long_send(self.sysid, 1, cmd, 0, *p)
-            deadline = time.monotonic() + 1.0
-            while time.monotonic() < deadline:
-                m = self.recv(0.2)
-                if m is not None and m.get_type() == "COMMAND_ACK" and m.command == cmd:
-                    return m.result
-        return None
 
 
 def test_plant_killed_mid_flight_then_restarted(tmp_path):
@@ -86,6 +38,11 @@ def test_plant_killed_mid_flight_then_restarted(tmp_path):
     plant_argv = ("sitl.main", "--instance", str(inst), "--lockstep-max", "--preset", "realistic",
                   "--keyframe", "ground")
     gcs = Gcs(inst)
+    gcs.heartbeats = False  # a vehicle with no ground-station heartbeat: no data-link failsafe to mix in
+
+    def texts() -> list[str]:
+        return [t for _, t in gcs.texts]
+
     try:
         plant = start("plant1", *plant_argv)
         time.sleep(0.5)
@@ -99,25 +56,25 @@ def test_plant_killed_mid_flight_then_restarted(tmp_path):
         plant.send_signal(signal.SIGKILL)
         plant.wait(10)
         killed = time.monotonic()
-        gcs.until(lambda: gcs.heartbeats[-1][0] > killed + 3.0, 10, "3 s of heartbeats after the kill")
+        gcs.until(lambda: gcs.beats[-1][0] > killed + 3.0, 10, "3 s of heartbeats after the kill")
         # Then the heartbeat goes on, CRITICAL, never more than 1.5 s apart, saying why
-        before = [t for t, m in gcs.heartbeats if m.system_status != M.MAV_STATE_CRITICAL and t <= killed]
-        critical = [t for t, m in gcs.heartbeats if m.system_status == M.MAV_STATE_CRITICAL]
-        assert critical and all(m.system_status == M.MAV_STATE_CRITICAL for t, m in gcs.heartbeats if t > critical[0])
+        before = [t for t, m in gcs.beats if m.system_status != M.MAV_STATE_CRITICAL and t <= killed]
+        critical = [t for t, m in gcs.beats if m.system_status == M.MAV_STATE_CRITICAL]
+        assert critical and all(m.system_status == M.MAV_STATE_CRITICAL for t, m in gcs.beats if t > critical[0])
         gaps = [b - a for a, b in zip([before[-1], *critical], critical)]
         print(f"\nlast normal heartbeat {killed - before[-1]:.2f} s before the kill, first CRITICAL one "
               f"{critical[0] - killed:.2f} s after it; largest gap {max(gaps):.2f} s; {len(critical)} CRITICAL in 3 s")
         assert max(gaps) <= 1.5 and len(critical) >= 3
-        assert any(t.startswith("Sensor data lost") for t in gcs.texts), gcs.texts
+        assert any(t.startswith("Sensor data lost") for t in texts()), texts()
         assert ap.poll() is None, "the autopilot died with its plant"
         # When a plant is started again (on the ground, with its own clock)
         start("plant2", *plant_argv)
-        gcs.until(lambda: any("re-initialised" in t for t in gcs.texts), 30, "the re-initialisation")
-        gcs.until(lambda: gcs.heartbeats[-1][1].system_status == M.MAV_STATE_STANDBY, 30, "STANDBY")
+        gcs.until(lambda: any("re-initialised" in t for t in texts()), 30, "the re-initialisation")
+        gcs.until(lambda: gcs.beats[-1][1].system_status == M.MAV_STATE_STANDBY, 30, "STANDBY")
         # Then it starts again disarmed, with a new estimate on the ground, no attitude failure, and arms
-        assert not gcs.heartbeats[-1][1].base_mode & ARMED
+        assert not gcs.beats[-1][1].base_mode & ARMED
         gcs.until(lambda: abs(gcs.last["LOCAL_POSITION_NED"].z) < 0.3, 30, "the estimate on the ground")
-        assert not any("Attitude failure" in t for t in gcs.texts), gcs.texts
+        assert not any("Attitude failure" in t for t in texts()), texts()
         gcs.until(lambda: gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED, 30, "arming again")
         assert ap.poll() is None
     finally:
