@@ -72,8 +72,9 @@ class ServerConfig:
     spin_s: float = 200e-6  # the longest spin for a reply before sleeping in select
     # Real-time pacing: spin (not sleep) this long before each step. 0.3 ms covers the median
     # oversleep of a short sleep here (about 90 us, p90 160 us); at 1.5 ms the plant spun three
-    # quarters of every 2 ms step (81 % of a CPU against 23 %, and the autopilot's attitude period
-    # p99 4.80 against 4.46 ms next to it on a 2-core machine, tuned_estimated at --speed-factor 1).
+    # quarters of every 2 ms step: 81 % of a CPU against 23 % (tuned_estimated at --speed-factor 1
+    # on a 2-core machine), for the same autopilot loop timing (attitude period p99 4.47 / 4.47 ms
+    # against 4.49 / 4.49 ms in alternating runs; pure sleep let one period reach 40 ms).
     pace_spin_s: float = 0.0003
     wait_first_actuator: bool = False
     duration_s: float | None = None  # stop after this much flight time (from the first reply)
