@@ -177,16 +177,22 @@ def test_orbit_direction_radius_and_velocity_limits(flying_sim):
     assert abs(sim.state.yaw_rad) < math.radians(5)
 
 
-def test_rc_loss_is_exempt_in_hold_with_com_rcl_except(make_sim):
-    # Given COM_RCL_EXCEPT bit 1 (hold), manual control used while armed, then hold selected
-    sim = make_sim("ground", overrides={"COM_RCL_EXCEPT": 2})
+def _hold_with_sticks_used(sim) -> int:
+    """Sticks centred before the takeoff and for 0.5 s of hovering in hold after it; the mark where
+    they stop."""
     sim.fly(0.5)
     sim.send(M.MAVLink_manual_control_message(1, 0, 0, 500, 0, 0))
     sim.takeoff()
     for _ in range(5):
         sim.send(M.MAVLink_manual_control_message(1, 0, 0, 500, 0, 0))
         sim.fly(0.1)
-    mark = sim.mark()
+    return sim.mark()
+
+
+def test_rc_loss_is_exempt_in_hold_with_com_rcl_except(make_sim):
+    # Given COM_RCL_EXCEPT bit 1 (hold), manual control used while armed, then hold selected
+    sim = make_sim("ground", overrides={"COM_RCL_EXCEPT": 2})
+    mark = _hold_with_sticks_used(sim)
     # When the manual control input stops
     sim.fly(3.0)
     # Then the loss is reported but no failsafe is taken in hold
@@ -200,13 +206,7 @@ def test_rc_loss_timeout_follows_the_speed_factor_as_px4_rcs_scales_it(make_sim)
     sim = make_sim("ground", overrides={"COM_RCL_EXCEPT": 2})
     sim.vehicle.scale_failsafe_timeouts(20.0)
     assert sim.params["COM_RC_LOSS_T"] == 10.0
-    sim.fly(0.5)
-    sim.send(M.MAVLink_manual_control_message(1, 0, 0, 500, 0, 0))
-    sim.takeoff()
-    for _ in range(5):
-        sim.send(M.MAVLink_manual_control_message(1, 0, 0, 500, 0, 0))
-        sim.fly(0.1)
-    mark = sim.mark()
+    mark = _hold_with_sticks_used(sim)
     # When the sticks stop: 0.5 s of wall time is 10 s of sensor time
     sim.fly(9.0)
     assert "Manual control lost" not in sim.texts(mark)
