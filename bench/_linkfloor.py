@@ -106,6 +106,7 @@ def measure(mode: str, steps: int = 20000, wait: str = "spin", cpus: tuple[int, 
     srv.listen(1)
     port = srv.getsockname()[1]
     old_affinity = os.sched_getaffinity(0)
+    conn = None
     child = subprocess.Popen([sys.executable, __file__, str(port), mode, wait,
                               "" if cpus is None else str(cpus[1])],
                              cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -132,10 +133,8 @@ def measure(mode: str, steps: int = 20000, wait: str = "spin", cpus: tuple[int, 
     finally:
         os.sched_setaffinity(0, old_affinity)
         srv.close()
-        try:
+        if conn is not None:
             conn.close()
-        except NameError:
-            pass
         child.wait(timeout=10)
 
 
